@@ -1,0 +1,161 @@
+"""The density grid and the focal body.
+
+Each cell counts how many distinct incoming rays pass through it: every straight piece
+of a ray's reflected path (hit → next hit, and the half-line from the last hit to the
+grid's exit) is walked exactly through the grid (traversal.traverse), and a ray whose
+pieces cross the same cell twice still counts once there. The path length per cell (the
+light's summed length inside it, what optics packages' volume detectors report) adds
+every piece.
+
+Focal body (the paper's "shell-based Focal Body"): the cells whose count is at least
+the floor ⌈min_density × incoming rays⌉, each with its density and its layer. Layers are
+``layer_count`` bands of density from the highest count (layer 0) down to the floor;
+the shell volume of layer j is every cell of layer ≤ j, i.e. every cell through which
+rays of that band's lower threshold or more pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import OpticsError
+from .traversal import GridSpec, check_memory, traverse
+
+BYTES_PER_CELL = 4 + 8 + 2 * 8  # int32 counts, float64 path length, bincount temporaries
+
+
+def grid_memory_bytes(shape) -> float:
+    return float(np.prod(np.asarray(shape, dtype=float))) * BYTES_PER_CELL
+
+
+def make_grid(lo, hi, resolution: int, max_memory_mb: float = 2048.0) -> GridSpec:
+    """Cubic cells, ``resolution`` of them along the box's longest side; refuses a grid too big."""
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    resolution = int(resolution)
+    if resolution < 1:
+        raise OpticsError(f"The grid resolution must be at least 1, got {resolution}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(hi < lo):
+        raise OpticsError("The grid's box is not a finite, non-empty box")
+    ext = hi - lo
+    longest = float(ext.max())
+    if longest <= 0:
+        raise OpticsError("The grid's box has no size")
+    cell = longest / resolution
+    shape = tuple(int(max(1, np.ceil(e / cell - 1e-9))) for e in ext)
+    check_memory(grid_memory_bytes(shape), f"A density grid of {shape[0]}×{shape[1]}×{shape[2]} cells", max_memory_mb)
+    centre = (lo + hi) / 2
+    return GridSpec(centre - cell * np.asarray(shape) / 2, cell, shape)
+
+
+def convergence_bounds(records, padding: float = 0.1, sources=None):
+    """A box around where the reflected rays converge: (lo, hi).
+
+    For each source, P is the point nearest (least squares) to all its reflected lines;
+    each ray contributes its closest approach to P (on the half-line beyond its last hit).
+    The box holds all of them, grown by ``padding`` × its size on every side (and is at
+    least 2% of the typical hit-to-P distance across, so a perfect focus still gets a box).
+    """
+    v = np.asarray(records.valid)
+    if not v.any():
+        raise OpticsError("No ray hit the mirror, so there is no focal region to grid")
+    h, d, src = records.hit[v], records.direction[v], np.asarray(records.source)[v]
+    pts, scales = [], []
+    for s in np.unique(src):
+        m = src == s
+        hs, ds = h[m], d[m]
+        # Σ (I − d dᵀ) P = Σ (I − d dᵀ) h
+        M = len(hs) * np.eye(3) - ds.T @ ds
+        b = hs.sum(axis=0) - ds.T @ np.einsum("ij,ij->i", ds, hs)
+        try:
+            P = np.linalg.solve(M, b)
+        except np.linalg.LinAlgError:
+            P = hs.mean(axis=0)
+        t = np.maximum(0.0, np.einsum("ij,ij->i", P - hs, ds))
+        pts.append(hs + t[:, None] * ds)
+        scales.append(np.median(np.linalg.norm(P - hs, axis=1)))
+    pts = np.concatenate(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    half = np.maximum(half, 0.01 * float(np.median(scales)))
+    half = half * (1 + 2 * padding)
+    return centre - half, centre + half
+
+
+@dataclass
+class DensityGrid:
+    grid: GridSpec
+    counts: np.ndarray  # shape grid.shape, int32: distinct rays per cell
+    path_length: np.ndarray  # shape grid.shape, float64: summed light path inside each cell
+
+
+def density_grid(
+    records, grid: GridSpec, include_incoming: bool = False, max_memory_mb: float = 2048.0, chunk: int = 32768
+) -> DensityGrid:
+    """Count each ray once in each cell it passes, and the path length per cell."""
+    check_memory(grid_memory_bytes(grid.shape), "The density grid", max_memory_mb)
+    ray, start, dirs, length = records.segments(include_incoming)
+    ncell = grid.size
+    counts = np.zeros(ncell, dtype=np.int64)
+    plen = np.zeros(ncell, dtype=np.float64)
+    # Rays with a single piece are counted directly; rays with several are de-duplicated.
+    pieces = np.bincount(ray, minlength=len(records.valid))
+    multi = pieces[ray] > 1
+    for sel, dedupe in ((np.flatnonzero(~multi), False), (np.flatnonzero(multi), True)):
+        if len(sel) == 0:
+            continue
+        pairs = []
+        for r, c, L in traverse(start[sel], dirs[sel], 0.0, length[sel], grid, chunk=chunk, with_rays=dedupe):
+            plen += np.bincount(c, weights=L, minlength=ncell)
+            if dedupe:
+                pairs.append(ray[sel][r].astype(np.int64) * ncell + c)
+            else:
+                counts += np.bincount(c, minlength=ncell)
+        if dedupe and pairs:
+            u = np.unique(np.concatenate(pairs))
+            counts += np.bincount(u % ncell, minlength=ncell)
+    return DensityGrid(grid, counts.astype(np.int32).reshape(grid.shape), plen.reshape(grid.shape))
+
+
+@dataclass
+class FocalBody:
+    centers: np.ndarray  # (N, 3) cell centres
+    density: np.ndarray  # (N,) int: rays through the cell
+    layer: np.ndarray  # (N,) int: 0 = densest band … layer_count − 1 = the floor's band
+    thresholds: np.ndarray  # (layer_count,) lower density bound of each layer
+    floor: int
+
+
+def density_floor(ray_count: int, min_density: float) -> int:
+    return max(1, int(np.ceil(min_density * ray_count - 1e-9)))
+
+
+def focal_body(
+    counts, grid: GridSpec, ray_count: int, min_density: float = 0.01, layer_count: int = 8, spacing: str = "LINEAR"
+) -> FocalBody:
+    """Cells at or above the floor, with density and shell layer (see the module notes)."""
+    if layer_count < 1:
+        raise OpticsError(f"layer_count must be at least 1, got {layer_count}")
+    flat = np.asarray(counts).ravel()
+    floor = density_floor(ray_count, min_density)
+    top = int(flat.max()) if flat.size else 0
+    idx = np.flatnonzero(flat >= floor)
+    dens = flat[idx].astype(np.int64)
+    if spacing == "LOG":
+        f = lambda x: np.log(np.asarray(x, dtype=float))  # noqa: E731
+    elif spacing == "LINEAR":
+        f = lambda x: np.asarray(x, dtype=float)  # noqa: E731
+    else:
+        raise OpticsError(f"Unknown layer spacing {spacing!r}; expected LINEAR or LOG")
+    if len(idx) == 0 or top <= floor:
+        layer = np.zeros(len(idx), dtype=np.int64)
+        thresholds = np.full(layer_count, floor, dtype=float)
+    else:
+        span = f(top) - f(floor)
+        layer = np.clip(np.floor((f(top) - f(dens)) / span * layer_count), 0, layer_count - 1).astype(np.int64)
+        j = np.arange(1, layer_count + 1)
+        lvl = f(top) - j * span / layer_count
+        thresholds = np.exp(lvl) if spacing == "LOG" else lvl
+    return FocalBody(grid.centers(idx), dens, layer, thresholds, floor)

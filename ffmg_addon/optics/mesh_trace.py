@@ -1,0 +1,198 @@
+"""Ray–triangle tracing in numpy: Möller–Trumbore behind a uniform-grid broad phase.
+
+The broad phase bins every triangle into the cells of a uniform grid its bounding box
+overlaps; rays walk that grid exactly (traversal.traverse) and test only the triangles
+of the cells they cross. All candidates of a ray are tested, so the nearest hit is
+exact without any early exit. Normals at the hit are the barycentric interpolation of
+the vertex normals (smooth shading), or the flat face normal on request.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import OpticsError
+from .traversal import GridSpec, check_memory, traverse
+
+
+def barycentric(vertices, faces, face_index, points):
+    """Barycentric weights (N×3) of ``points`` in triangles ``faces[face_index]``."""
+    tri = np.asarray(faces)[np.asarray(face_index)]
+    v = np.asarray(vertices, dtype=float)
+    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    e0, e1, ep = b - a, c - a, np.asarray(points, dtype=float) - a
+    d00 = np.einsum("ij,ij->i", e0, e0)
+    d01 = np.einsum("ij,ij->i", e0, e1)
+    d11 = np.einsum("ij,ij->i", e1, e1)
+    d20 = np.einsum("ij,ij->i", ep, e0)
+    d21 = np.einsum("ij,ij->i", ep, e1)
+    den = d00 * d11 - d01 * d01
+    w1 = (d11 * d20 - d01 * d21) / den
+    w2 = (d00 * d21 - d01 * d20) / den
+    return np.stack([1.0 - w1 - w2, w1, w2], axis=1)
+
+
+def interpolated_normals(vertices, vertex_normals, faces, face_index, hit_points):
+    """Unit normals at hit points: vertex normals of each hit triangle, weighted barycentrically."""
+    w = barycentric(vertices, faces, face_index, hit_points)
+    tri = np.asarray(faces)[np.asarray(face_index)]
+    vn = np.asarray(vertex_normals, dtype=float)
+    n = w[:, 0, None] * vn[tri[:, 0]] + w[:, 1, None] * vn[tri[:, 1]] + w[:, 2, None] * vn[tri[:, 2]]
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def face_normals(vertices, faces):
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def vertex_normals_area_weighted(vertices, faces):
+    """Area-weighted average of the face normals around each vertex (for meshes without normals)."""
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 × area
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+
+class MeshTracer:
+    """Nearest-hit queries against a triangle mesh; usable as an intersector for trace.trace()."""
+
+    def __init__(
+        self,
+        vertices,
+        faces,
+        vertex_normals=None,
+        segment=None,
+        smooth=True,
+        cells_per_side=None,
+        max_memory_mb: float = 2048.0,
+    ):
+        v = np.ascontiguousarray(vertices, dtype=float)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise OpticsError("The mirror mesh has no triangles: there is nothing for the light to hit")
+        if f.min() < 0 or f.max() >= len(v):
+            raise OpticsError("The mirror mesh has faces that refer to missing vertices")
+        self.vertices, self.faces = v, f
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        self.degenerate = area2 <= 1e-14 * max(np.ptp(v, axis=0).max(), 1e-300) ** 2
+        self.smooth = smooth and vertex_normals is not None
+        self.vertex_normals = None if vertex_normals is None else np.asarray(vertex_normals, dtype=float)
+        self.segment = np.zeros(len(f), dtype=np.int64) if segment is None else np.asarray(segment, np.int64)
+        self.flat_normals = np.zeros((len(f), 3))
+        good = ~self.degenerate
+        self.flat_normals[good] = face_normals(v, f[good])
+        self.e1, self.e2, self.v0 = b - a, c - a, a
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        self.diagonal = float(np.linalg.norm(hi - lo))
+        pad = 1e-6 * self.diagonal + 1e-12
+        lo, hi = lo - pad, hi + pad
+        n = cells_per_side or int(np.clip(1.5 * np.sqrt(len(f)), 4, 256))
+        cell = float((hi - lo).max() / n)
+        shape = tuple(int(s) for s in np.maximum(1, np.ceil((hi - lo) / cell)))
+        self.grid = GridSpec(lo, cell, shape)
+        # Bin triangles by their bounding boxes.
+        tlo = np.floor((np.minimum(np.minimum(a, b), c) - lo) / cell).astype(np.int64)
+        thi = np.floor((np.maximum(np.maximum(a, b), c) - lo) / cell).astype(np.int64)
+        tlo = np.clip(tlo, 0, np.array(shape) - 1)
+        thi = np.clip(thi, 0, np.array(shape) - 1)
+        ext = thi - tlo + 1
+        per = np.where(good, ext.prod(axis=1), 0)
+        total = int(per.sum())
+        check_memory(total * 16.0 + self.grid.size * 8.0, "The mesh tracer's broad phase", max_memory_mb)
+        tri = np.repeat(np.arange(len(f)), per)
+        k = np.arange(total) - np.repeat(np.cumsum(per) - per, per)
+        ex = ext[tri]
+        ii = tlo[tri, 0] + k // (ex[:, 1] * ex[:, 2])
+        jj = tlo[tri, 1] + (k // ex[:, 2]) % ex[:, 1]
+        kk = tlo[tri, 2] + k % ex[:, 2]
+        cell_id = (ii * shape[1] + jj) * shape[2] + kk
+        order = np.argsort(cell_id, kind="stable")
+        self.cell_tris = tri[order]
+        counts = np.bincount(cell_id, minlength=self.grid.size)
+        self.cell_start = np.concatenate(([0], np.cumsum(counts)))
+        self.occupied = counts > 0
+
+    def intersect(self, origins, dirs, t_min=0.0, skip_face=None, chunk: int = 16384):
+        """Nearest hit per ray: (t, face, hit point); t = inf and face = −1 on a miss."""
+        o = np.asarray(origins, dtype=float)
+        d = np.asarray(dirs, dtype=float)
+        n = len(o)
+        best_t = np.full(n, np.inf)
+        best_f = np.full(n, -1, dtype=np.int64)
+        t_min = np.broadcast_to(np.asarray(t_min, dtype=float), (n,))
+        for r, c, _ in traverse(o, d, 0.0, np.inf, self.grid, chunk=chunk, min_length=0.0):
+            occ = self.occupied[c]
+            r, c = r[occ], c[occ]
+            cnt = self.cell_start[c + 1] - self.cell_start[c]
+            rr = np.repeat(r, cnt)
+            k = np.arange(len(rr)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            ff = self.cell_tris[np.repeat(self.cell_start[c], cnt) + k]
+            if skip_face is not None:
+                keep = ff != skip_face[rr]
+                rr, ff = rr[keep], ff[keep]
+            t = self._moller_trumbore(o[rr], d[rr], ff)
+            ok = np.isfinite(t) & (t > t_min[rr])
+            rr, ff, t = rr[ok], ff[ok], t[ok]
+            better = t < best_t[rr]
+            rr, ff, t = rr[better], ff[better], t[better]
+            # Per ray the smallest t: sort by (ray, t) and keep the first of each ray.
+            order = np.lexsort((t, rr))
+            rr, ff, t = rr[order], ff[order], t[order]
+            first = np.ones(len(rr), dtype=bool)
+            first[1:] = rr[1:] != rr[:-1]
+            best_t[rr[first]] = t[first]
+            best_f[rr[first]] = ff[first]
+        hit = o + np.where(np.isfinite(best_t), best_t, 0.0)[:, None] * d
+        return best_t, best_f, hit
+
+    def _moller_trumbore(self, o, d, f, tol: float = 1e-10):
+        e1, e2 = self.e1[f], self.e2[f]
+        pvec = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pvec)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tvec = o - self.v0[f]
+            u = np.einsum("ij,ij->i", tvec, pvec) * inv
+            qvec = np.cross(tvec, e1)
+            v = np.einsum("ij,ij->i", d, qvec) * inv
+            t = np.einsum("ij,ij->i", e2, qvec) * inv
+        ok = (np.abs(det) > 1e-300) & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol)
+        return np.where(ok, t, np.inf)
+
+    def normals_at(self, face, hit):
+        if self.smooth:
+            return interpolated_normals(self.vertices, self.vertex_normals, self.faces, face, hit)
+        return self.flat_normals[face]
+
+    def intersector(self):
+        """An intersector for trace.trace(): leaving rays skip the face they left."""
+        eps = 1e-9 * self.diagonal
+
+        def run(o, d, on_surface, last):
+            t, face, hit = self.intersect(
+                o, d, t_min=np.where(on_surface, eps, 0.0), skip_face=np.where(on_surface, last, -1)
+            )
+            got = face >= 0
+            n = np.full((len(o), 3), np.nan)
+            seg = np.full(len(o), -1, dtype=np.int64)
+            if got.any():
+                n[got] = self.normals_at(face[got], hit[got])
+                seg[got] = self.segment[face[got]]
+            return t, hit, n, seg, face
+
+        return run
+
+
+def trace_mesh(vertices, faces, origins, dirs, vertex_normals=None, segment=None, smooth=True, max_bounces=4):
+    """Trace rays off a triangle mesh (all in one frame, e.g. world space)."""
+    from .trace import trace
+
+    tracer = MeshTracer(vertices, faces, vertex_normals, segment, smooth)
+    return trace(tracer.intersector(), origins, dirs, max_bounces)

@@ -1,0 +1,90 @@
+"""RayParams: the ray-tracing and density-grid settings (also ``scene.ffmg``'s ray fields)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..params import param
+
+SAMPLINGS = (
+    ("RANDOM", "Random", "Seeded uniform random points over the aperture (same seed, same rays)"),
+    ("HEXAPOLAR", "Hexapolar", "Concentric rings with 6·i points on ring i: even, deterministic"),
+    ("SQUARE", "Square grid", "A square grid clipped to the aperture: even, deterministic"),
+)
+
+LAYER_SPACINGS = (
+    ("LINEAR", "Linear", "Density thresholds evenly spaced from the highest density down to the floor"),
+    ("LOG", "Logarithmic", "Density thresholds evenly spaced in log(density): more shells near the floor"),
+)
+
+
+@dataclass
+class RayParams:
+    ray_count: int = param(
+        100_000,
+        "Rays in the default on-axis beam (off-axis sources carry their own counts). "
+        "100,000 traces and bins in a few seconds",
+        min=1,
+        max=50_000_000,
+        soft_min=100,
+        soft_max=2_000_000,
+    )
+    sampling: str = param(
+        "RANDOM",
+        "How the beam's rays are spread over the mirror's aperture",
+        items=SAMPLINGS,
+    )
+    seed: int = param(0, "Seed of the random pupil sampling: the same seed gives the same rays", min=0)
+    max_bounces: int = param(
+        4,
+        "Most reflections traced per ray: a reflected ray that meets the mirror again is traced again, up to this",
+        min=1,
+        max=64,
+        soft_max=16,
+    )
+    grid_resolution: int = param(
+        128,
+        "Cells of the density grid along its longest side (cells are cubes)",
+        min=2,
+        max=2048,
+        soft_min=8,
+        soft_max=512,
+    )
+    min_density: float = param(
+        0.01,
+        "Density floor of the focal body, as a fraction of the incoming rays: a cell joins the point cloud "
+        "when at least this fraction of the rays passes through it. Paper: 1%",
+        min=0.0,
+        max=1.0,
+        soft_max=0.2,
+        subtype="FACTOR",
+        precision=4,
+    )
+    layer_count: int = param(
+        8,
+        "Shells of the focal body: density layers from the highest density (layer 0) down to the floor",
+        min=1,
+        max=256,
+        soft_max=32,
+    )
+    layer_spacing: str = param("LINEAR", "How the layer thresholds are spaced", items=LAYER_SPACINGS)
+    grid_padding: float = param(
+        0.1,
+        "Margin added around the region where the reflected rays converge, as a fraction of its size on each side",
+        min=0.0,
+        max=10.0,
+        soft_max=1.0,
+        subtype="FACTOR",
+    )
+    count_incoming: bool = param(
+        False,
+        "Also count the incoming rays (source to first hit) in the density grid, not only the reflected light",
+    )
+    max_memory_mb: float = param(
+        2048.0,
+        "Refuse a grid or ray set whose arrays would need more memory than this (MiB)",
+        name="Max Memory (MiB)",
+        min=16.0,
+        max=1_048_576.0,
+        soft_max=16384.0,
+    )

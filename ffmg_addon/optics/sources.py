@@ -1,0 +1,181 @@
+"""Collimated light sources and pupil sampling, in the mirror's local frame.
+
+A source is a collimated beam arriving from field angle α (from the mirror's +Z axis)
+and azimuth φ; its rays travel along d = −(sin α cos φ, sin α sin φ, cos α), so the
+default source (α = 0) travels along local −Z. Pupil points are sampled over the
+mirror's aperture in the *rim plane* z = z_rim (the aperture stop); each ray is then
+moved back along −d to the start plane z = z_start above the mirror. Every ray that
+crosses a disc aperture's rim plane inside the rim travels down into the bowl bounded
+by the surface and the rim disc, so it must hit the mirror: tilted beams still fill
+the aperture.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import OpticsError
+
+SAMPLING_IDS = ("RANDOM", "HEXAPOLAR", "SQUARE")
+
+
+@dataclass(frozen=True)
+class Source:
+    """A collimated beam: field angle and azimuth in degrees, and its own ray count."""
+
+    ray_count: int
+    field_angle: float = 0.0  # degrees from the mirror axis
+    azimuth: float = 0.0  # degrees, counter-clockwise from local +X
+
+    @property
+    def direction(self) -> np.ndarray:
+        a, p = np.radians(self.field_angle), np.radians(self.azimuth)
+        return -np.array([np.sin(a) * np.cos(p), np.sin(a) * np.sin(p), np.cos(a)])
+
+
+@dataclass(frozen=True)
+class Aperture:
+    """Where the beam enters: a disc (radius half_x) or a rectangle (half_x × half_y) about centre."""
+
+    kind: str  # 'DISC' or 'RECT'
+    half_x: float
+    half_y: float
+    z_rim: float
+    z_start: float
+    center: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass
+class RaySet:
+    origins: np.ndarray  # (N, 3)
+    directions: np.ndarray  # (N, 3), unit
+    source: np.ndarray  # (N,), int32 index into the source list
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+
+def aperture_for_surface(surface, margin: float | None = None) -> Aperture:
+    """The aperture of an exact MirrorSurface: its rim, with the start plane above its top."""
+    half = surface.aperture / 2
+    if surface.shape == "CYLINDRICAL":
+        z_rim = float(surface.sag(half, 0.0))
+        kind, hy = "RECT", surface.trough_length / 2
+    else:
+        z_rim = float(surface.sag(half, 0.0))
+        kind, hy = "DISC", half
+    margin = 0.1 * surface.aperture if margin is None else margin
+    return Aperture(kind, half, hy, z_rim, z_rim + margin)
+
+
+def aperture_for_points(points: np.ndarray, margin: float | None = None) -> Aperture:
+    """The aperture of any mesh seen along local −Z: the rectangle around its XY footprint."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise OpticsError("The mirror has no vertices: there is nothing for the light to hit")
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    half = (hi - lo) / 2
+    if half[0] <= 0 or half[1] <= 0:
+        raise OpticsError("The mirror has no extent across its axis (local X and Y): rays along −Z cannot hit it")
+    margin = 0.1 * float(max(half[0], half[1], hi[2] - lo[2])) if margin is None else margin
+    c = (lo + hi) / 2
+    return Aperture("RECT", float(half[0]), float(half[1]), float(hi[2]), float(hi[2] + margin), (c[0], c[1]))
+
+
+# -- pupil sampling on the unit disc / unit square --------------------------------------
+
+
+def _hexapolar_disc(n: int) -> np.ndarray:
+    """About n points: ring i (0..m) holds 6i points at radius i/(m + ½), so each has equal area."""
+    m = max(0, int(np.ceil((-3 + np.sqrt(9 + 12 * (max(n, 1) - 1))) / 6)))  # 1 + 3m(m+1) ≥ n
+    rings = np.arange(1, m + 1)
+    counts = 6 * rings
+    ring_of = np.repeat(rings, counts)
+    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    ang = 2 * np.pi * k / np.repeat(counts, counts) + np.repeat(rings, counts) * 0.5 * np.pi / np.maximum(m, 1)
+    r = ring_of / (m + 0.5)
+    pts = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1)
+    return np.concatenate([np.zeros((1, 2)), pts])
+
+
+def _square_disc(n: int) -> np.ndarray:
+    """A square grid of spacing √(π/n) through the centre, clipped to the unit disc (≈ n points)."""
+    s = np.sqrt(np.pi / max(n, 1))
+    k = np.arange(-int(np.floor(1 / s)), int(np.floor(1 / s)) + 1) * s
+    X, Y = np.meshgrid(k, k, indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel()], axis=1)
+    return pts[(pts**2).sum(axis=1) < 1.0]
+
+
+def _grid_rect(n: int, ax: float, ay: float, hexagonal: bool) -> np.ndarray:
+    """A square (or hexagonal) lattice of about n cell-centred points in [−1, 1]² scaled to ax × ay."""
+    area = 4 * ax * ay
+    s = np.sqrt(area / max(n, 1) / (np.sqrt(3) / 2 if hexagonal else 1.0))
+    dy = s * (np.sqrt(3) / 2 if hexagonal else 1.0)
+    nx, ny = max(1, int(round(2 * ax / s))), max(1, int(round(2 * ay / dy)))
+    xs = (np.arange(nx) + 0.5) / nx * 2 - 1
+    ys = (np.arange(ny) + 0.5) / ny * 2 - 1
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    if hexagonal:
+        X = X + (np.arange(ny)[None, :] % 2) * (0.5 / nx)
+        X = np.where(X > 1, X - 2, X)
+    return np.stack([X.ravel(), Y.ravel()], axis=1)
+
+
+def pupil_points(n: int, sampling: str, kind: str = "DISC", seed: int = 0, stream: int = 0, aspect: float = 1.0):
+    """Points spread evenly over the unit disc (kind 'DISC') or the square [−1, 1]² ('RECT').
+
+    RANDOM draws exactly n points from a generator seeded by (seed, stream); HEXAPOLAR and
+    SQUARE are deterministic and give approximately n points. ``aspect`` (= half_y/half_x)
+    keeps a rectangle's lattice square.
+    """
+    n = int(n)
+    if n < 1:
+        raise OpticsError(f"A source needs at least one ray, got {n}")
+    if sampling not in SAMPLING_IDS:
+        raise OpticsError(f"Unknown sampling {sampling!r}; expected one of {', '.join(SAMPLING_IDS)}")
+    if sampling == "RANDOM":
+        rng = np.random.default_rng([int(seed), int(stream)])
+        u = rng.random((n, 2))
+        if kind == "DISC":
+            r, a = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
+            return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+        return u * 2 - 1
+    if kind == "DISC":
+        return _hexapolar_disc(n) if sampling == "HEXAPOLAR" else _square_disc(n)
+    p = _grid_rect(n, 1.0, aspect, sampling == "HEXAPOLAR")
+    p[:, 1] /= aspect
+    return p
+
+
+def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int = 0) -> RaySet:
+    """Rays of every source, in the mirror's local frame, starting on the plane z = z_start."""
+    sources = list(sources)
+    if not sources:
+        raise OpticsError("There is no light source: add at least one")
+    origins, dirs, ids = [], [], []
+    for i, s in enumerate(sources):
+        d = s.direction
+        if d[2] >= -1e-9:
+            raise OpticsError(
+                f"Source {i} has a field angle of {s.field_angle:g}°: it must be below 90° to reach the mirror"
+            )
+        aspect = aperture.half_y / aperture.half_x
+        uv = pupil_points(s.ray_count, sampling, aperture.kind, seed, i, aspect)
+        p = np.empty((len(uv), 3))
+        p[:, 0] = aperture.center[0] + uv[:, 0] * aperture.half_x
+        p[:, 1] = aperture.center[1] + uv[:, 1] * aperture.half_y
+        p[:, 2] = aperture.z_rim
+        # Back along −d from the rim plane up to the start plane.
+        t = (aperture.z_start - aperture.z_rim) / (-d[2])
+        origins.append(p - t * d)
+        dirs.append(np.broadcast_to(d, p.shape))
+        ids.append(np.full(len(p), i, dtype=np.int32))
+    return RaySet(np.concatenate(origins), np.ascontiguousarray(np.concatenate(dirs)), np.concatenate(ids))
+
+
+def default_sources(ray_count: int, extra=()) -> list[Source]:
+    """The on-axis beam of ``ray_count`` rays followed by any extra (off-axis) sources."""
+    return [Source(int(ray_count))] + list(extra)

@@ -1,0 +1,211 @@
+"""Exact ray tracing off mirrors: analytic surfaces and triangle meshes, with re-bounces.
+
+Analytic surfaces (MirrorSurface, local frame: vertex at the origin, axis +Z)
+---------------------------------------------------------------------------
+Every shape is a quadric. Writing κ = 1 + k (k the conic constant; sphere 0,
+paraboloid −1), the conic z = c r² / (1 + √(1 − κ c² r²)), c = 1/R, is the vertex
+branch of
+
+    F(p) = x² + y² − 2 R z + κ z² = 0,
+
+and the cylindrical trough is F = x² − 2 R z + z² = 0 (no y). On the quadric,
+(R − κ z)² = R² − κ r², and the sag formula takes the + root, so the mirror's sheet is
+exactly the part where R − κ z ≥ 0; its unit normal towards the concave (+Z) side is
+∝ (−x, −y, R − κ z) (trough: (−x, 0, R − z)) — the same as MirrorSurface.normal.
+
+For a ray p = o + t d, F = A t² + 2 B t + C with
+    A = dx² + dy² + κ dz²,  B = ox dx + oy dy + (κ oz − R) dz,  C = F(o),
+solved without cancellation: q = −(B + sign(B) √(B² − A C)), roots q / A and C / q
+(A = 0, a ray parallel to a paraboloid's axis, is then just t = −C / (2B)). A ray
+leaving the surface has C = 0 exactly (we set it), so its roots are 0 and −2B/A. The
+hit is the nearest root t > t_min whose point lies on the mirror's sheet and inside its
+aperture.
+
+Reflection: d' = d − 2 (d·n) n (independent of the sign of n). A reflected ray is traced
+again; rays stop when they miss or after ``max_bounces`` reflections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import OpticsError
+
+
+def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d − 2 (d·n) n, row by row, renormalised against round-off."""
+    r = d - 2.0 * np.einsum("ij,ij->i", d, n)[:, None] * n
+    return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+
+def _kappa(surface) -> float:
+    return 1.0 + surface.k
+
+
+def intersect_surface(surface, origins, dirs, on_surface=None, t_min: float = 0.0):
+    """Nearest hit of each ray with the mirror patch: (t, hit, unit normal); t = inf on a miss.
+
+    ``on_surface`` (bool per ray) marks rays that start on the mirror (re-bounces): their
+    root t = 0 is removed exactly.
+    """
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(dirs, dtype=float)
+    R = surface.radius_of_curvature
+    trough = surface.shape == "CYLINDRICAL"
+    kap = 1.0 if trough else _kappa(surface)
+    my = 0.0 if trough else 1.0  # the trough ignores y
+    A = d[:, 0] ** 2 + my * d[:, 1] ** 2 + kap * d[:, 2] ** 2
+    B = o[:, 0] * d[:, 0] + my * o[:, 1] * d[:, 1] + (kap * o[:, 2] - R) * d[:, 2]
+    C = o[:, 0] ** 2 + my * o[:, 1] ** 2 - 2 * R * o[:, 2] + kap * o[:, 2] ** 2
+    if on_surface is not None:
+        C = np.where(on_surface, 0.0, C)
+    disc = B * B - A * C
+    real = disc >= 0
+    sq = np.sqrt(np.where(real, disc, 0.0))
+    q = -(B + np.where(B >= 0, sq, -sq))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = np.where(A != 0, q / A, np.inf)
+        t2 = np.where(q != 0, C / q, np.inf)
+    best = np.full(len(o), np.inf)
+    for t in (t1, t2):
+        t = np.where(real & np.isfinite(t), t, np.inf)
+        if on_surface is not None:
+            # The root at the start point is exactly 0 for rays on the surface.
+            t = np.where(on_surface & (np.abs(t) <= 1e-12 * R), np.inf, t)
+        ok = np.isfinite(t) & (t > t_min)
+        p = o + np.where(ok, t, 0.0)[:, None] * d
+        ok &= (R - kap * p[:, 2]) >= -1e-12 * R  # the mirror's sheet
+        ok &= surface.inside_aperture(p[:, 0], p[:, 1])
+        best = np.where(ok & (t < best), t, best)
+    hit = o + np.where(np.isfinite(best), best, 0.0)[:, None] * d
+    n = np.stack([-hit[:, 0], -my * hit[:, 1], R - kap * hit[:, 2]], axis=1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return best, hit, n
+
+
+@dataclass
+class TraceResult:
+    """Per incoming ray: the first and last hits, final direction, bounce count, segment, path."""
+
+    valid: np.ndarray  # (N,) bool: hit the mirror at least once
+    hit: np.ndarray  # (N, 3) last hit point (NaN if none)
+    direction: np.ndarray  # (N, 3) unit direction after the last reflection (incoming d if none)
+    bounces: np.ndarray  # (N,) int: reflections
+    segment: np.ndarray  # (N,) int: segment of the first hit (−1 if none)
+    path: np.ndarray  # (N, max_bounces, 3): hit points in order, NaN past the last
+    first_normal: np.ndarray  # (N, 3) unit normal at the first hit (NaN if none)
+    truncated: np.ndarray  # (N,) bool: still meets the mirror after max_bounces
+
+    @property
+    def first_hit(self) -> np.ndarray:
+        return self.path[:, 0]
+
+
+def trace(intersector, origins, dirs, max_bounces: int = 4) -> TraceResult:
+    """Trace rays with ``intersector(o, d, on_surface, last) → (t, hit, normal, segment, face)``.
+
+    ``last`` is the face each re-bouncing ray left (−1 for incoming rays), so a mesh
+    intersector can skip it; analytic ones ignore it.
+    """
+    if max_bounces < 1:
+        raise OpticsError(f"max_bounces must be at least 1, got {max_bounces}")
+    o = np.array(origins, dtype=float)
+    d = np.array(dirs, dtype=float)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    n_rays = len(o)
+    path = np.full((n_rays, max_bounces, 3), np.nan)
+    bounces = np.zeros(n_rays, dtype=np.int64)
+    segment = np.full(n_rays, -1, dtype=np.int64)
+    first_normal = np.full((n_rays, 3), np.nan)
+    truncated = np.zeros(n_rays, dtype=bool)
+    active = np.arange(n_rays)
+    cur_o, cur_d = o, d.copy()
+    on_surface = np.zeros(n_rays, dtype=bool)
+    last = np.full(n_rays, -1, dtype=np.int64)
+    final_d = d.copy()
+    for b in range(max_bounces + 1):
+        if len(active) == 0:
+            break
+        t, hit, nrm, seg, face = intersector(cur_o, cur_d, on_surface, last)
+        got = np.isfinite(t)
+        if b == max_bounces:
+            truncated[active[got]] = True
+            break
+        idx = active[got]
+        path[idx, b] = hit[got]
+        bounces[idx] += 1
+        new_d = reflect(cur_d[got], nrm[got])
+        final_d[idx] = new_d
+        if b == 0:
+            segment[idx] = seg[got]
+            first_normal[idx] = nrm[got]
+        active = idx
+        cur_o, cur_d = hit[got], new_d
+        on_surface = np.ones(len(idx), dtype=bool)
+        last = face[got]
+    valid = bounces > 0
+    last_hit = np.full((n_rays, 3), np.nan)
+    if valid.any():
+        last_hit[valid] = path[valid, bounces[valid] - 1]
+    return TraceResult(valid, last_hit, final_d, bounces, segment, path, first_normal, truncated)
+
+
+def surface_intersector(surface, segment_of=None):
+    """An intersector for trace() on an exact MirrorSurface (local frame)."""
+    scale = surface.radius_of_curvature + surface.aperture
+
+    def run(o, d, on_surface, last):
+        t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
+        seg = np.zeros(len(o), dtype=np.int64) if segment_of is None else segment_of(hit)
+        return t, hit, n, seg, np.zeros(len(o), dtype=np.int64)
+
+    return run
+
+
+def trace_surface(surface, origins, dirs, max_bounces: int = 4) -> TraceResult:
+    """Trace rays (local frame) off an exact MirrorSurface."""
+    surface.validate()
+    return trace(surface_intersector(surface), origins, dirs, max_bounces)
+
+
+# -- frames ---------------------------------------------------------------------------
+
+
+def similarity_scale(matrix) -> float | None:
+    """The uniform scale of a 4×4 similarity transform, or None if it scales unevenly or shears."""
+    m = np.asarray(matrix, dtype=float)[:3, :3]
+    g = m.T @ m
+    s2 = np.trace(g) / 3
+    if s2 <= 0 or not np.allclose(g, s2 * np.eye(3), rtol=1e-9, atol=1e-12 * s2):
+        return None
+    return float(np.sqrt(s2))
+
+
+def transform_points(matrix, p):
+    m = np.asarray(matrix, dtype=float)
+    return np.asarray(p, dtype=float) @ m[:3, :3].T + m[:3, 3]
+
+
+def transform_directions(matrix, d):
+    """Directions mapped by the linear part and renormalised (exact for similarities)."""
+    v = np.asarray(d, dtype=float) @ np.asarray(matrix, dtype=float)[:3, :3].T
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def result_to_world(result: TraceResult, matrix) -> TraceResult:
+    """The same trace with every point and direction mapped by a 4×4 similarity ``matrix``."""
+    if similarity_scale(matrix) is None:
+        raise OpticsError("The mirror's transform scales unevenly or shears: apply its scale first")
+    shape = result.path.shape
+    return TraceResult(
+        result.valid,
+        transform_points(matrix, result.hit),
+        transform_directions(matrix, result.direction),
+        result.bounces,
+        result.segment,
+        transform_points(matrix, result.path.reshape(-1, 3)).reshape(shape),
+        transform_directions(matrix, result.first_normal),
+        result.truncated,
+    )
