@@ -1,0 +1,86 @@
+"""Geometry of triangle meshes, bpy-free and vectorized: the invariant checks every foil must
+pass (enclosure by winding numbers, closed oriented 2-manifold, no self-intersection), and
+the measures a wrap reports (volume, area, distances, curvature).
+
+Modules: ``mesh`` (topology, normals, volume, area), ``winding`` (exact and fast generalized
+winding numbers), ``distance`` (point–triangle and point–mesh distances), ``intersect``
+(triangle–triangle tests and self-intersections), ``curvature`` (discrete mean and Gaussian
+curvature), ``validate`` (enclosure and the whole Step 5 in one call).
+"""
+
+from .curvature import angle_defects, corner_angles, mean_curvature_normal, mean_gaussian_curvature, mixed_voronoi_areas
+from .distance import (
+    FaceIndex,
+    closest_points_on_mesh,
+    point_segment_distance,
+    point_triangle_distance,
+    points_near_surface,
+    surface_samples,
+    surface_to_cloud_distance,
+)
+from .intersect import (
+    brute_force_intersections,
+    candidate_pairs,
+    intersecting_pairs_between,
+    self_intersections,
+    triangle_pairs_intersect,
+)
+from .mesh import (
+    area,
+    boundary_edges,
+    edge_face_counts,
+    edges_of,
+    face_areas,
+    face_centroids,
+    face_edge_indices,
+    face_normals,
+    half_edges,
+    is_closed_manifold,
+    is_consistently_oriented,
+    manifold_report,
+    vertex_normals,
+    volume,
+)
+from .validate import default_surface_tol, enclosed, validate_surface
+from .winding import WindingTree, solid_angles, winding_number, winding_number_brute
+
+__all__ = [
+    "FaceIndex",
+    "angle_defects",
+    "corner_angles",
+    "mean_curvature_normal",
+    "mean_gaussian_curvature",
+    "mixed_voronoi_areas",
+    "WindingTree",
+    "area",
+    "boundary_edges",
+    "brute_force_intersections",
+    "candidate_pairs",
+    "closest_points_on_mesh",
+    "default_surface_tol",
+    "edge_face_counts",
+    "edges_of",
+    "enclosed",
+    "face_areas",
+    "face_centroids",
+    "face_edge_indices",
+    "face_normals",
+    "half_edges",
+    "intersecting_pairs_between",
+    "is_closed_manifold",
+    "is_consistently_oriented",
+    "manifold_report",
+    "point_segment_distance",
+    "point_triangle_distance",
+    "points_near_surface",
+    "self_intersections",
+    "solid_angles",
+    "surface_samples",
+    "surface_to_cloud_distance",
+    "triangle_pairs_intersect",
+    "validate_surface",
+    "vertex_normals",
+    "volume",
+    "winding_number",
+    "winding_number_brute",
+]

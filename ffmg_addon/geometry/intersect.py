@@ -1,0 +1,221 @@
+"""Triangle–triangle intersection (vectorized) and a mesh's self-intersections.
+
+The narrow phase decides each pair with orientation predicates (signed volumes), as Guigue
+& Devillers 2003 do: two triangles in different planes meet exactly when an edge of one
+meets the other (the intersection segment's ends lie on edges), and an edge meets a
+triangle when its ends are not strictly on one side of the plane and the line through it
+passes through the triangle (three signed volumes of one sign). Coplanar pairs are decided
+in 2D. Touching counts as intersecting (the triangles are closed sets). Determinants within
+``eps`` × (pair size)³ of zero count as zero, so exactly coplanar, touching and
+shared-vertex configurations are decided the same way whatever the rounding.
+
+The broad phase keeps pairs whose bounding spheres and boxes overlap, found with one
+cKDTree per group of similarly sized faces (``distance.FaceIndex``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .distance import FaceIndex, _near_pairs
+from .mesh import _faces
+
+
+def _det3(u, v, w):
+    """det[u, v, w] along the last axis."""
+    return (
+        u[..., 0] * (v[..., 1] * w[..., 2] - v[..., 2] * w[..., 1])
+        - u[..., 1] * (v[..., 0] * w[..., 2] - v[..., 2] * w[..., 0])
+        + u[..., 2] * (v[..., 0] * w[..., 1] - v[..., 1] * w[..., 0])
+    )
+
+
+def _snap(x, tol):
+    return np.where(np.abs(x) <= tol, 0.0, x)
+
+
+def _same_sign3(o1, o2, o3):
+    """All ≥ 0 or all ≤ 0."""
+    return ((o1 >= 0) & (o2 >= 0) & (o3 >= 0)) | ((o1 <= 0) & (o2 <= 0) & (o3 <= 0))
+
+
+def _orient2d(a, b, c):
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+
+def _coplanar_intersect(A, B, normal, tol2):
+    """2D test for coplanar pairs: A, B (M×3×3), normal (M×3) of their common plane, tol2 (M,)."""
+    t9 = tol2[:, None, None]
+    drop = np.argmax(np.abs(normal), axis=1)
+    keep = np.array([[1, 2], [0, 2], [0, 1]])[drop]  # M×2
+    a = np.take_along_axis(A, keep[:, None, :], axis=2)  # M×3×2
+    b = np.take_along_axis(B, keep[:, None, :], axis=2)
+    # Edges: (p1, p2) of A against (q1, q2) of B, all nine pairs.
+    p1, p2 = a[:, :, None, :], np.roll(a, -1, axis=1)[:, :, None, :]
+    q1, q2 = b[:, None, :, :], np.roll(b, -1, axis=1)[:, None, :, :]
+    o1 = _snap(_orient2d(p1, p2, q1), t9)
+    o2 = _snap(_orient2d(p1, p2, q2), t9)
+    o3 = _snap(_orient2d(q1, q2, p1), t9)
+    o4 = _snap(_orient2d(q1, q2, p2), t9)
+    cross = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    collinear = (o1 == 0) & (o2 == 0)
+    # Collinear edges meet only if their extents overlap on both axes.
+    lo_p, hi_p = np.minimum(p1, p2), np.maximum(p1, p2)
+    lo_q, hi_q = np.minimum(q1, q2), np.maximum(q1, q2)
+    overlap = np.all((lo_p <= hi_q) & (lo_q <= hi_p), axis=-1)
+    edge_hit = np.where(collinear, overlap, cross).any(axis=(1, 2))
+
+    def inside(pt, t):  # pt (M×2) in triangle t (M×3×2), inclusive; degenerate t never contains
+        s1 = _snap(_orient2d(t[:, 0], t[:, 1], pt), tol2)
+        s2 = _snap(_orient2d(t[:, 1], t[:, 2], pt), tol2)
+        s3 = _snap(_orient2d(t[:, 2], t[:, 0], pt), tol2)
+        area2 = _snap(_orient2d(t[:, 0], t[:, 1], t[:, 2]), tol2)
+        return _same_sign3(s1, s2, s3) & (area2 != 0)
+
+    return edge_hit | inside(a[:, 0], b) | inside(b[:, 0], a)
+
+
+def triangle_pairs_intersect(A, B, eps: float = 1e-12) -> np.ndarray:
+    """Bool (N,): does triangle A[i] (3×3) intersect triangle B[i]? Closed triangles, so
+    touching at a point or along an edge counts. Coplanar pairs are handled exactly.
+
+    ``eps`` is the relative tolerance below which a signed volume counts as zero.
+    A degenerate (zero-area) triangle is tested by its edges against the other triangle;
+    two degenerate triangles are never reported.
+    """
+    A = np.asarray(A, dtype=float).reshape(-1, 3, 3)
+    B = np.asarray(B, dtype=float).reshape(-1, 3, 3)
+    n = len(A)
+    if n == 0:
+        return np.zeros(0, bool)
+    o = A[:, :1, :]
+    A = A - o
+    B = B - o
+    L = np.maximum(np.abs(A).max(axis=(1, 2)), np.abs(B).max(axis=(1, 2)))
+    L = np.where(L > 0, L, 1.0)
+    tol3 = (eps * L**3)[:, None]
+    nA = np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0])
+    nB = np.cross(B[:, 1] - B[:, 0], B[:, 2] - B[:, 0])
+    dB = _snap(np.einsum("ni,nki->nk", nA, B - A[:, :1]), tol3)  # B's corners vs A's plane
+    dA = _snap(np.einsum("ni,nki->nk", nB, A - B[:, :1]), tol3)
+    sep = np.all(dB > 0, 1) | np.all(dB < 0, 1) | np.all(dA > 0, 1) | np.all(dA < 0, 1)
+    # A degenerate triangle has no plane: it is decided as segments against the other one.
+    degA = np.linalg.norm(nA, axis=1) <= eps * L**2
+    degB = np.linalg.norm(nB, axis=1) <= eps * L**2
+    coplanar = (np.all(dB == 0, 1) & ~degA) | (np.all(dA == 0, 1) & ~degB)
+    out = np.zeros(n, bool)
+
+    gen = np.flatnonzero(~sep & ~coplanar)
+    if len(gen):
+        a, b, da, db, t = A[gen], B[gen], dA[gen], dB[gen], tol3[gen]
+        hit = np.zeros(len(gen), bool)
+        for seg, sd, tri in ((b, db, a), (a, da, b)):  # edges of one against the other triangle
+            for k in range(3):
+                p, q = seg[:, k], seg[:, (k + 1) % 3]
+                sp, sq = sd[:, k], sd[:, (k + 1) % 3]
+                straddle = (sp * sq <= 0) & ~((sp == 0) & (sq == 0))
+                d = q - p
+                o1 = _snap(_det3(d, tri[:, 0] - p, tri[:, 1] - p), t[:, 0])
+                o2 = _snap(_det3(d, tri[:, 1] - p, tri[:, 2] - p), t[:, 0])
+                o3 = _snap(_det3(d, tri[:, 2] - p, tri[:, 0] - p), t[:, 0])
+                hit |= straddle & _same_sign3(o1, o2, o3)
+        out[gen] = hit
+
+    cop = np.flatnonzero(~sep & coplanar)
+    if len(cop):
+        normal = np.where(
+            (np.linalg.norm(nA[cop], axis=1) >= np.linalg.norm(nB[cop], axis=1))[:, None], nA[cop], nB[cop]
+        )
+        tol2 = eps * L[cop] ** 2
+        out[cop] = _coplanar_intersect(A[cop], B[cop], normal, tol2) & (np.linalg.norm(normal, axis=1) > 0)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Mesh self-intersections
+# ---------------------------------------------------------------------------------------
+
+
+def _share_vertex(fa, fb):
+    return np.any(fa[:, :, None] == fb[:, None, :], axis=(1, 2))
+
+
+def _filter_and_test(index: FaceIndex, i, j, eps, chunk=1 << 17):
+    """Keep candidate pairs (i, j) with overlapping spheres and boxes, no shared vertex, that
+    intersect. Returns (K×2) with i < j, sorted, unique."""
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    keep = i != j
+    i, j = i[keep], j[keep]
+    if len(i):
+        key = np.unique(i * np.int64(len(index.faces)) + j)
+        i, j = key // len(index.faces), key % len(index.faces)
+    c, r = index.centroids, index.radii
+    d2 = np.einsum("ni,ni->n", c[i] - c[j], c[i] - c[j])
+    slack = 1e-9 * (r[i] + r[j])
+    m = d2 <= (r[i] + r[j] + slack) ** 2
+    m &= np.all((index.lo[i] <= index.hi[j] + slack[:, None]) & (index.lo[j] <= index.hi[i] + slack[:, None]), axis=1)
+    i, j = i[m], j[m]
+    f = index.faces
+    m = ~_share_vertex(f[i], f[j])
+    i, j = i[m], j[m]
+    v = index.vertices
+    hit = np.zeros(len(i), bool)
+    for s in range(0, len(i), chunk):
+        hit[s : s + chunk] = triangle_pairs_intersect(v[f[i[s : s + chunk]]], v[f[j[s : s + chunk]]], eps)
+    return np.stack([i[hit], j[hit]], axis=1).astype(np.int64)
+
+
+def candidate_pairs(index: FaceIndex):
+    """All face pairs (i, j), i < j, whose bounding spheres may overlap (a superset)."""
+    ii, jj = [], []
+    g = index.groups
+    for a in range(len(g)):
+        ia, ta, ra = g[a]
+        p = ta.query_pairs(2 * ra * (1 + 1e-9), output_type="ndarray")
+        ii.append(ia[p[:, 0]])
+        jj.append(ia[p[:, 1]])
+        for b in range(a + 1, len(g)):
+            ib, tb, rb = g[b]
+            sdm = ta.sparse_distance_matrix(tb, (ra + rb) * (1 + 1e-9), output_type="ndarray")
+            ii.append(ia[sdm["i"]])
+            jj.append(ib[sdm["j"]])
+    if not ii:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(ii).astype(np.int64), np.concatenate(jj).astype(np.int64)
+
+
+def self_intersections(vertices, faces, eps: float = 1e-12, index: FaceIndex | None = None) -> np.ndarray:
+    """All pairs of faces (K×2, i < j, sorted) that share no vertex and intersect."""
+    index = index or FaceIndex(vertices, faces)
+    if len(index.faces) < 2:
+        return np.zeros((0, 2), np.int64)
+    i, j = candidate_pairs(index)
+    return _filter_and_test(index, i, j, eps)
+
+
+def intersecting_pairs_between(vertices, faces, face_subset, eps: float = 1e-12, index: FaceIndex | None = None):
+    """Pairs (K×2, i < j) of intersecting faces sharing no vertex with at least one face in
+    ``face_subset`` (indices or a bool mask): re-check only the faces that moved."""
+    index = index or FaceIndex(vertices, faces)
+    sub = np.asarray(face_subset)
+    sub = np.flatnonzero(sub) if sub.dtype == bool else sub.astype(np.int64).reshape(-1)
+    if len(sub) == 0 or len(index.faces) < 2:
+        return np.zeros((0, 2), np.int64)
+    c, r = index.centroids[sub], index.radii[sub]
+    ii, jj = [], []
+    for idx, tree, rmax in index.groups:
+        p, k = _near_pairs(tree, c, r + rmax * (1 + 1e-9))
+        ii.append(sub[p])
+        jj.append(idx[k])
+    return _filter_and_test(index, np.concatenate(ii), np.concatenate(jj), eps)
+
+
+def brute_force_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
+    """Reference for tests: every pair of faces sharing no vertex, tested exactly (O(F²))."""
+    f = _faces(faces)
+    v = np.asarray(vertices, dtype=float)
+    i, j = np.triu_indices(len(f), k=1)
+    m = ~_share_vertex(f[i], f[j])
+    i, j = i[m], j[m]
+    hit = triangle_pairs_intersect(v[f[i]], v[f[j]], eps)
+    return np.stack([i[hit], j[hit]], axis=1).astype(np.int64)

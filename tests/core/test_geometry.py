@@ -1,0 +1,566 @@
+"""The geometry invariants checked against truths computed independently of the code under test:
+analytic shapes (sphere, cube), Qhull's volumes and areas, linear-programming feasibility for
+triangle pairs, dense sampling for distances, and brute force for every broad phase."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull
+
+from ffmg_addon.geometry import (
+    FaceIndex,
+    WindingTree,
+    angle_defects,
+    area,
+    brute_force_intersections,
+    closest_points_on_mesh,
+    edge_face_counts,
+    edges_of,
+    enclosed,
+    face_areas,
+    face_normals,
+    intersecting_pairs_between,
+    is_closed_manifold,
+    is_consistently_oriented,
+    manifold_report,
+    mean_gaussian_curvature,
+    mixed_voronoi_areas,
+    point_triangle_distance,
+    self_intersections,
+    surface_to_cloud_distance,
+    triangle_pairs_intersect,
+    validate_surface,
+    vertex_normals,
+    volume,
+    winding_number,
+    winding_number_brute,
+)
+
+# ---------------------------------------------------------------------------------------
+# Test shapes, built here without the package
+# ---------------------------------------------------------------------------------------
+
+
+def icosphere(n: int = 2, r: float = 1.0, centre=(0.0, 0.0, 0.0)):
+    """Icosahedron subdivided n times, vertices projected onto the sphere, faces outward."""
+    t = (1 + 5**0.5) / 2
+    v = np.array(
+        [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float,
+    )  # fmt: skip
+    f = np.array(
+        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]],
+    )  # fmt: skip
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(n):
+        F = len(f)
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        u, inv = np.unique(e, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        m = v[u].mean(axis=1)
+        m /= np.linalg.norm(m, axis=1, keepdims=True)
+        i = len(v) + inv
+        a, b, c = i[:F], i[F : 2 * F], i[2 * F :]
+        v = np.concatenate([v, m])
+        f = np.concatenate(
+            [np.stack([f[:, 0], a, c], 1), np.stack([f[:, 1], b, a], 1), np.stack([f[:, 2], c, b], 1),
+             np.stack([a, b, c], 1)]
+        )  # fmt: skip
+    return v * r + np.asarray(centre), f
+
+
+def orient_outward(v, f):
+    """Wind each face of a convex mesh away from the centre (independent of the package)."""
+    c = v.mean(axis=0)
+    a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, cc - a)
+    flip = np.einsum("ij,ij->i", n, (a + b + cc) / 3 - c) < 0
+    f = f.copy()
+    f[flip] = f[flip][:, ::-1]
+    return f
+
+
+def cube(size=1.0, origin=(0.0, 0.0, 0.0)):
+    """Axis-aligned cube, two triangles per side, faces outward."""
+    v = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float) * size + np.asarray(origin)
+    quads = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
+    f = np.array([t for q in quads for t in ([q[0], q[1], q[2]], [q[0], q[2], q[3]])])
+    return v, orient_outward(v, f)
+
+
+def tetrahedron(offset=(0.0, 0.0, 0.0)):
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) + np.asarray(offset)
+    return v, orient_outward(v, np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]))
+
+
+def random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+# ---------------------------------------------------------------------------------------
+# Topology
+# ---------------------------------------------------------------------------------------
+
+
+def test_edges_of_cube_and_sphere():
+    v, f = cube()
+    e = edges_of(f)
+    assert e.shape == (18, 2) and np.all(e[:, 0] < e[:, 1])
+    _, counts = edge_face_counts(f)
+    assert np.all(counts == 2)
+    v, f = icosphere(2)
+    # Euler: V − E + F = 2 for a sphere.
+    assert len(np.unique(f)) - len(edges_of(f)) + len(f) == 2
+
+
+@pytest.mark.parametrize("shape", ["cube", "sphere", "tetra"])
+def test_closed_meshes_are_closed_and_oriented(shape):
+    v, f = {"cube": cube, "sphere": lambda: icosphere(2), "tetra": tetrahedron}[shape]()
+    assert is_closed_manifold(f)
+    assert is_consistently_oriented(f)
+    assert is_consistently_oriented(f[:, ::-1])  # inverted is still coherent
+
+
+def test_mesh_with_a_hole():
+    v, f = icosphere(1)
+    g = f[1:]
+    assert not is_closed_manifold(g)
+    assert not is_consistently_oriented(g)
+    assert manifold_report(g)["boundary_edges"] == 3
+
+
+def test_non_manifold_edge():
+    v, f = cube()
+    a, b = f[0, 0], f[0, 1]
+    fin = np.array([[a, b, len(v)]])  # a third face on edge (a, b)
+    g = np.concatenate([f, fin])
+    rep = manifold_report(g)
+    assert rep["nonmanifold_edges"] == 1 and not rep["closed_manifold"]
+    assert not is_closed_manifold(g)
+
+
+def test_bow_tie_vertex():
+    # Two tetrahedra sharing one vertex: every edge is in two faces, but the vertex has two fans.
+    v1, f1 = tetrahedron()
+    v2, f2 = tetrahedron(offset=(0.0, 0.0, -1.0))  # its apex (0, 0, 1) lands on the first's origin
+    v = np.concatenate([v1, v2])
+    f2 = f2 + 4
+    f2[f2 == 4 + 3] = 0  # identify second tetra's vertex 3 with the first's vertex 0
+    f = np.concatenate([f1, f2])
+    _, counts = edge_face_counts(f)
+    assert np.all(counts == 2)
+    rep = manifold_report(f)
+    assert rep["nonmanifold_vertices"] == 1
+    assert not is_closed_manifold(f)
+    assert is_closed_manifold(f1)
+    assert volume(v, f) == pytest.approx(2 / 6)
+    assert len(self_intersections(v, f)) == 0  # they touch only at the shared vertex
+
+
+def test_one_flipped_face_breaks_orientation_not_closure():
+    v, f = icosphere(1)
+    g = f.copy()
+    g[5] = g[5][::-1]
+    assert is_closed_manifold(g)
+    assert not is_consistently_oriented(g)
+
+
+def test_degenerate_face_and_empty_mesh():
+    assert not is_closed_manifold(np.array([[0, 0, 1]]))
+    assert not is_closed_manifold(np.zeros((0, 3), int))
+
+
+# ---------------------------------------------------------------------------------------
+# Measures
+# ---------------------------------------------------------------------------------------
+
+
+def test_cube_volume_area_normals():
+    v, f = cube(2.0, origin=(10.0, -5.0, 3.0))
+    assert volume(v, f) == pytest.approx(8.0, rel=1e-12)
+    assert volume(v, f[:, ::-1]) == pytest.approx(-8.0, rel=1e-12)
+    assert area(v, f) == pytest.approx(24.0, rel=1e-12)
+    np.testing.assert_allclose(face_areas(v, f), 2.0)
+    n = face_normals(v, f)
+    centre = v.mean(axis=0)
+    c = v[f].mean(axis=1)
+    # Every normal is an axis direction pointing away from the centre.
+    assert np.all(np.einsum("ij,ij->i", n, c - centre) > 0)
+    np.testing.assert_allclose(np.abs(n).max(axis=1), 1.0)
+    vn = vertex_normals(v, f)
+    np.testing.assert_allclose(np.linalg.norm(vn, axis=1), 1.0)
+    assert np.all(np.einsum("ij,ij->i", vn, v - centre) > 0)
+
+
+def test_sphere_volume_matches_qhull_and_converges():
+    r = 1.7
+    errs = []
+    for n in range(1, 5):
+        v, f = icosphere(n, r, centre=(3.0, 1.0, -2.0))
+        hull = ConvexHull(v)
+        assert volume(v, f) == pytest.approx(hull.volume, rel=1e-10)
+        assert area(v, f) == pytest.approx(hull.area, rel=1e-10)
+        errs.append(4 / 3 * np.pi * r**3 - volume(v, f))
+    errs = np.array(errs)
+    assert np.all(errs > 0)  # inscribed polyhedra
+    assert np.all(errs[1:] < errs[:-1] / 3.5)  # O(h²): about 4× per subdivision
+    assert errs[-1] / (4 / 3 * np.pi * r**3) < 3e-3
+
+
+def test_vertex_normals_of_sphere_are_radial():
+    v, f = icosphere(3)
+    vn = vertex_normals(v, f)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", vn, v), 1.0, atol=2e-3)
+
+
+# ---------------------------------------------------------------------------------------
+# Winding numbers and enclosure
+# ---------------------------------------------------------------------------------------
+
+
+def _radial_points(rng, n, rmin, rmax):
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * rng.uniform(rmin, rmax, (n, 1))
+
+
+def test_winding_number_sphere_inside_outside_surface():
+    rng = np.random.default_rng(0)
+    v, f = icosphere(3)
+    inner_radius = np.abs(np.einsum("ij,ij->i", face_normals(v, f), v[f[:, 0]])).min()
+    inside = _radial_points(rng, 300, 0.0, 0.98 * inner_radius)
+    outside = _radial_points(rng, 300, 1.02, 3.0)
+    for method in ("brute", "fast"):
+        np.testing.assert_allclose(winding_number(v, f, inside, method=method), 1.0, atol=1e-2)
+        np.testing.assert_allclose(winding_number(v, f, outside, method=method), 0.0, atol=1e-2)
+    np.testing.assert_allclose(winding_number_brute(v, f, inside), 1.0, atol=1e-10)
+    np.testing.assert_allclose(winding_number_brute(v, f, outside), 0.0, atol=1e-10)
+    centroids = v[f].mean(axis=1)
+    np.testing.assert_allclose(winding_number_brute(v, f, centroids), 0.5, atol=1e-9)
+    np.testing.assert_allclose(winding_number_brute(v, f[:, ::-1], inside), -1.0, atol=1e-10)
+    np.testing.assert_allclose(winding_number(v, f[:, ::-1], inside, method="fast"), -1.0, atol=1e-2)
+
+
+def test_winding_number_cube():
+    v, f = cube(2.0, origin=(-1.0, -1.0, -1.0))
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-2, 2, (2000, 3))
+    truth = np.all(np.abs(p) < 1, axis=1).astype(float)
+    away = np.abs(np.abs(p).max(axis=1) - 1) > 1e-6
+    np.testing.assert_allclose(winding_number_brute(v, f, p)[away], truth[away], atol=1e-10)
+    # On a side: ½ (the principal value); on an edge: the interior dihedral angle over 2π, ¼.
+    on_sides = np.array([np.roll([s, 0.3, -0.2], k) for k in range(3) for s in (1.0, -1.0)])
+    np.testing.assert_allclose(winding_number_brute(v, f, on_sides), 0.5, atol=1e-12)
+    np.testing.assert_allclose(winding_number_brute(v, f, [[1, 1, 0.3], [-1, 0.2, -1]]), 0.25, atol=1e-12)
+    np.testing.assert_allclose(winding_number_brute(v, f[:, ::-1], [[0.1, 0.2, 0.3]]), -1.0, atol=1e-12)
+
+
+def test_winding_number_nested_and_disjoint_shells():
+    a_v, a_f = icosphere(2, 1.0)
+    b_v, b_f = icosphere(2, 0.5)
+    c_v, c_f = icosphere(2, 0.5, centre=(3.0, 0, 0))
+    v = np.concatenate([a_v, b_v, c_v])
+    f = np.concatenate([a_f, b_f + len(a_v), c_f + len(a_v) + len(b_v)])
+    p = np.array([[0, 0, 0], [0.7, 0, 0], [3, 0, 0], [2, 0, 0], [0, 0, 5]], float)
+    for method in ("brute", "fast"):
+        np.testing.assert_allclose(winding_number(v, f, p, method=method), [2, 1, 1, 0, 0], atol=5e-3)
+
+
+def test_fast_winding_number_matches_brute_force():
+    rng = np.random.default_rng(2)
+    # A non-convex closed surface: a sphere with a bumpy radius.
+    v, f = icosphere(4)
+    v = v * (1 + 0.3 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]))
+    p = np.concatenate([rng.uniform(-1.6, 1.6, (1500, 3)), v[rng.choice(len(v), 500)] * 1.01])
+    exact = winding_number_brute(v, f, p)
+    tree = WindingTree.build(v, f)
+    errors = {beta: np.abs(tree.query(p, beta=beta) - exact).max() for beta in (1.5, 2.0, 3.0)}
+    assert errors[2.0] < 1e-2  # the default (β = 2, third order)
+    assert errors[3.0] < 2e-3
+    assert errors[3.0] < errors[2.0] < errors[1.5]
+    assert np.abs(tree.query(p, order=1) - exact).max() < 0.1
+    assert np.array_equal(winding_number(v, f, p, method="fast") > 0.5, exact > 0.5)
+
+
+def test_enclosed_counts_surface_points():
+    v, f = icosphere(3)
+    rng = np.random.default_rng(3)
+    inside = _radial_points(rng, 100, 0, 0.9)
+    outside = _radial_points(rng, 100, 1.05, 2.0)
+    p = np.concatenate([v, inside, outside])  # the mesh's own vertices lie on it
+    e = enclosed(v, f, p, on_surface_tol=1e-9)
+    assert e[: len(v) + 100].all() and not e[len(v) + 100 :].any()
+    # Just outside a vertex, beyond the tolerance: not enclosed; within it: enclosed.
+    assert not enclosed(v, f, v[:10] * (1 + 1e-6), on_surface_tol=1e-9).any()
+    assert enclosed(v, f, v[:10] * (1 + 1e-6), on_surface_tol=1e-5).all()
+
+
+# ---------------------------------------------------------------------------------------
+# Triangle–triangle intersection
+# ---------------------------------------------------------------------------------------
+
+T0 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+PAIR_CASES = {
+    # name: (triangle B against T0, intersects?)
+    "piercing": ([[0.2, 0.2, -1], [0.2, 0.2, 1], [1, 1, 1]], True),
+    "crossing_through_edge": ([[0.5, -0.5, -1], [0.5, 0.5, 0], [0.5, -0.5, 1]], True),
+    "parallel_above": ([[0, 0, 1e-6], [1, 0, 1e-6], [0, 1, 1e-6]], False),
+    "vertex_just_above": ([[0.2, 0.2, 1e-7], [0.3, 0.2, 1], [0.2, 0.3, 1]], False),
+    "vertex_touching": ([[0.2, 0.2, 0], [0.3, 0.2, 1], [0.2, 0.3, 1]], True),
+    "edge_touching": ([[0, 0, 0], [1, 0, 0], [0, -1, 1]], True),
+    "edge_on_face": ([[0.2, 0.1, 0], [0.1, 0.2, 0], [0.2, 0.2, 1]], True),
+    "beside_in_z": ([[1.1, 0, -1], [1.1, 0, 1], [2, 0, 0]], False),
+    "line_crosses_plane_outside": ([[2, 2, -1], [2, 2, 1], [3, 3, 0]], False),
+    "coplanar_overlap": ([[0.1, 0.1, 0], [2, 0.1, 0], [0.1, 2, 0]], True),
+    "coplanar_contained": ([[0.1, 0.1, 0], [0.3, 0.1, 0], [0.1, 0.3, 0]], True),
+    "coplanar_containing": ([[-1, -1, 0], [3, -1, 0], [-1, 3, 0]], True),
+    "coplanar_separate": ([[1, 1, 0], [2, 1, 0], [1, 2, 0]], False),
+    "coplanar_shared_edge": ([[0, 0, 0], [1, 0, 0], [0, -1, 0]], True),
+    "coplanar_vertex_touch": ([[1, 0, 0], [2, 0, 0], [2, 1, 0]], True),
+    "coplanar_epsilon_gap": ([[0.5 + 1e-7, 0.5 + 1e-7, 0], [2, 1, 0], [1, 2, 0]], False),
+    "coplanar_edges_cross": ([[0.4, -0.2, 0], [0.6, -0.2, 0], [0.5, 0.3, 0]], True),
+}
+
+
+@pytest.mark.parametrize("name", list(PAIR_CASES))
+def test_triangle_pairs_hand_made(name):
+    B, expected = PAIR_CASES[name]
+    B = np.array(B, float)
+    A = T0
+    assert triangle_pairs_intersect(A[None], B[None])[0] == expected
+    assert triangle_pairs_intersect(B[None], A[None])[0] == expected  # symmetric
+    assert triangle_pairs_intersect(A[None], B[None, [1, 2, 0]])[0] == expected  # vertex order
+    # The same configuration rotated and moved away from the axes and the origin.
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    R = random_rotation(rng)
+    t = rng.normal(size=3) * 5
+    assert triangle_pairs_intersect((A @ R.T + t)[None], (B @ R.T + t)[None])[0] == expected
+
+
+def _lp_intersect(A, B):
+    """Independent truth: is there λ, μ ≥ 0, Σλ = Σμ = 1 with λ·A = μ·B? (linear feasibility)"""
+    Aeq = np.zeros((5, 6))
+    Aeq[:3, :3] = A.T
+    Aeq[:3, 3:] = -B.T
+    Aeq[3, :3] = 1
+    Aeq[4, 3:] = 1
+    beq = np.array([0, 0, 0, 1, 1.0])
+    res = linprog(np.zeros(6), A_eq=Aeq, b_eq=beq, bounds=[(0, None)] * 6, method="highs")
+    return res.status == 0
+
+
+def test_triangle_pairs_random_vs_linear_programming():
+    rng = np.random.default_rng(4)
+    n = 300
+    A = rng.normal(size=(n, 3, 3))
+    B = rng.normal(size=(n, 3, 3)) + rng.normal(size=(n, 1, 3)) * 0.3
+    got = triangle_pairs_intersect(A, B)
+    truth = np.array([_lp_intersect(a, b) for a, b in zip(A, B)])
+    assert 0.2 < truth.mean() < 0.8  # both outcomes well represented
+    np.testing.assert_array_equal(got, truth)
+
+
+def test_triangle_pairs_random_coplanar_vs_linear_programming():
+    rng = np.random.default_rng(5)
+    n = 200
+    A = np.concatenate([rng.normal(size=(n, 3, 2)), np.zeros((n, 3, 1))], axis=2)
+    B = np.concatenate([rng.normal(size=(n, 3, 2)) * 0.7 + rng.normal(size=(n, 1, 2)), np.zeros((n, 3, 1))], axis=2)
+    R = random_rotation(rng)
+    got = triangle_pairs_intersect(A @ R.T, B @ R.T)
+    truth = np.array([_lp_intersect(a, b) for a, b in zip(A, B)])
+    assert 0.2 < truth.mean() < 0.95
+    np.testing.assert_array_equal(got, truth)
+
+
+# ---------------------------------------------------------------------------------------
+# Self-intersections
+# ---------------------------------------------------------------------------------------
+
+
+def test_clean_sphere_has_no_self_intersections():
+    v, f = icosphere(4)
+    assert len(self_intersections(v, f)) == 0
+    v, f = cube()
+    assert len(self_intersections(v, f)) == 0
+
+
+def test_vertex_pushed_through_sphere_intersects():
+    v, f = icosphere(3)
+    top = np.argmax(v[:, 2])
+    v2 = v.copy()
+    v2[top] = [0.0, 0.0, -1.3]  # through the far side
+    pairs = self_intersections(v2, f)
+    assert len(pairs) > 0
+    # Every reported pair involves a face around the moved vertex.
+    around = np.flatnonzero(np.any(f == top, axis=1))
+    assert np.all(np.isin(pairs, around).any(axis=1))
+    np.testing.assert_array_equal(pairs, brute_force_intersections(v2, f))
+    # Re-checking only the moved faces finds the same pairs.
+    np.testing.assert_array_equal(intersecting_pairs_between(v2, f, around), pairs)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_broad_phase_matches_brute_force_on_triangle_soups(seed):
+    rng = np.random.default_rng(seed)
+    n = 400
+    # Triangles of very different sizes (several broad-phase groups), some sharing vertices.
+    c = rng.uniform(0, 1, (n, 1, 3))
+    size = np.exp(rng.uniform(np.log(0.01), np.log(0.3), (n, 1, 1)))
+    v = (c + rng.normal(size=(n, 3, 3)) * size).reshape(-1, 3)
+    f = np.arange(3 * n).reshape(-1, 3)
+    share = np.arange(7, n, 7)
+    f[share, 0] = f[share - 1, 1]  # these pairs share a vertex and are never reported
+    got = self_intersections(v, f)
+    truth = brute_force_intersections(v, f)
+    assert len(truth) > 10
+    np.testing.assert_array_equal(got, truth)
+    sub = rng.choice(n, 60, replace=False)
+    expected = truth[np.isin(truth, sub).any(axis=1)]
+    np.testing.assert_array_equal(intersecting_pairs_between(v, f, sub), expected)
+    mask = np.zeros(n, bool)
+    mask[sub] = True
+    np.testing.assert_array_equal(intersecting_pairs_between(v, f, mask), expected)
+
+
+# ---------------------------------------------------------------------------------------
+# Distances
+# ---------------------------------------------------------------------------------------
+
+
+def _dense_samples(a, b, c, n=300):
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    m = i + j <= n
+    u, w = i[m] / n, j[m] / n
+    return a + u[:, None] * (b - a) + w[:, None] * (c - a)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_point_triangle_distance_vs_dense_sampling(seed):
+    rng = np.random.default_rng(seed)
+    a, b, c = rng.normal(size=(3, 3))
+    if seed == 3:
+        c = a + 2.0 * (b - a)  # degenerate: collinear corners
+    pts = rng.normal(size=(200, 3)) * 1.5
+    d, q = point_triangle_distance(pts, a, b, c)
+    s = _dense_samples(a, b, c)
+    ds = np.linalg.norm(pts[:, None, :] - s[None], axis=2).min(axis=1)
+    spacing = max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / 300
+    assert np.all(d <= ds + 1e-12)  # never farther than some point of the triangle
+    assert np.all(ds - d <= spacing)  # and the sampling gets within its resolution
+    np.testing.assert_allclose(np.linalg.norm(pts - q, axis=1), d, atol=1e-12)
+    # The closest point lies on the triangle (within the plane and inside it).
+    if seed != 3:
+        n = np.cross(b - a, c - a)
+        np.testing.assert_allclose((q - a) @ n, 0, atol=1e-10)
+        T = np.stack([b - a, c - a], axis=1)
+        uv = np.linalg.lstsq(T, (q - a).T, rcond=None)[0]
+        assert np.all(uv >= -1e-9) and np.all(uv.sum(axis=0) <= 1 + 1e-9)
+
+
+def test_point_triangle_distance_regions():
+    a, b, c = T0
+    p = np.array([[0.2, 0.2, 1.0], [-1, -1, 0], [0.5, -1, 0], [1, 1, 0], [2, 0, 0], [0, 2, 0], [-1, 0.5, 0]])
+    d, q = point_triangle_distance(p, a, b, c)
+    np.testing.assert_allclose(d, [1.0, 2**0.5, 1.0, 0.5**0.5, 1.0, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(q, [[0.2, 0.2, 0], [0, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [1, 0, 0], [0, 1, 0],
+                                   [0, 0.5, 0]], atol=1e-12)  # fmt: skip
+
+
+def test_closest_points_on_mesh_vs_brute_force():
+    rng = np.random.default_rng(6)
+    v, f = icosphere(3)
+    v = v * (1 + 0.4 * (v[:, [2]] > 0.5))  # a mesh with faces of different sizes
+    pts = rng.uniform(-2, 2, (400, 3))
+    d, fi, q = closest_points_on_mesh(v, f, pts)
+    db, _ = point_triangle_distance(pts[:, None, :], v[f[:, 0]][None], v[f[:, 1]][None], v[f[:, 2]][None])
+    np.testing.assert_allclose(d, db.min(axis=1), atol=1e-12)
+    np.testing.assert_allclose(db[np.arange(len(pts)), fi], d, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(pts - q, axis=1), d, atol=1e-12)
+    # Reusing a prebuilt index gives the same answer.
+    d2, _, _ = closest_points_on_mesh(v, f, pts, index=FaceIndex(v, f))
+    np.testing.assert_array_equal(d, d2)
+
+
+def test_surface_to_cloud_distance():
+    v, f = icosphere(3)
+    on = surface_to_cloud_distance(v, f, v)
+    assert on["max"] < 0.1 and on["mean"] < on["max"]
+    # A cloud of just the centre: every sample is about one radius away.
+    far = surface_to_cloud_distance(v, f, np.zeros((1, 3)))
+    assert far["mean"] == pytest.approx(1.0, abs=0.01) and far["max"] == pytest.approx(1.0, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# Curvature
+# ---------------------------------------------------------------------------------------
+
+
+def test_sphere_curvature():
+    r = 2.0
+    v, f = icosphere(3, r, centre=(1.0, 2.0, 3.0))
+    H, K = mean_gaussian_curvature(v, f)
+    np.testing.assert_allclose(H, 1 / r, rtol=1e-3)
+    np.testing.assert_allclose(K, 1 / r**2, rtol=2e-2)
+    A = mixed_voronoi_areas(v, f)
+    assert A.sum() == pytest.approx(area(v, f), rel=1e-12)
+    assert (K * A).sum() == pytest.approx(4 * np.pi, rel=1e-10)  # Gauss–Bonnet
+    assert angle_defects(v, f).sum() == pytest.approx(4 * np.pi, rel=1e-12)
+    # Seen from inside the sphere is concave.
+    H2, _ = mean_gaussian_curvature(v, f[:, ::-1])
+    np.testing.assert_allclose(H2, -1 / r, rtol=1e-3)
+
+
+def test_gauss_bonnet_cube_and_dent():
+    v, f = cube()
+    assert angle_defects(v, f).sum() == pytest.approx(4 * np.pi, rel=1e-12)
+    # A dent: pushing one sphere vertex inward makes its mean curvature negative.
+    v, f = icosphere(3)
+    top = np.argmax(v[:, 2])
+    v = v.copy()
+    v[top] *= 0.9
+    H, K = mean_gaussian_curvature(v, f)
+    assert H[top] < 0
+    assert angle_defects(v, f).sum() == pytest.approx(4 * np.pi, rel=1e-12)
+
+
+def test_flat_grid_has_zero_curvature_inside():
+    n = 6
+    x, y = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    v = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], axis=1).astype(float)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    H, K = mean_gaussian_curvature(v, f)
+    inner = idx[1:-1, 1:-1].ravel()
+    np.testing.assert_allclose(H[inner], 0, atol=1e-12)
+    np.testing.assert_allclose(K[inner], 0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# Step 5 in one call
+# ---------------------------------------------------------------------------------------
+
+
+def test_validate_surface():
+    rng = np.random.default_rng(7)
+    v, f = icosphere(3)
+    cloud = np.concatenate([v, _radial_points(rng, 200, 0, 0.9)])
+    rep = validate_surface(v, f, cloud, on_surface_tol=1e-9, distances=True)
+    assert rep["enclosed_fraction"] == 1.0 and rep["n_outside"] == 0
+    assert rep["closed_manifold"] and rep["oriented"] and rep["self_intersections"] == 0
+    assert rep["volume"] == pytest.approx(ConvexHull(v).volume, rel=1e-10)
+    assert rep["area"] == pytest.approx(ConvexHull(v).area, rel=1e-10)
+    assert rep["surface_to_cloud_max"] < 0.1
+    # A broken foil: one vertex pushed through, a face removed, and points left outside.
+    v2 = v.copy()
+    v2[np.argmax(v[:, 2])] = [0, 0, -1.3]
+    bad = validate_surface(v2, f[1:], np.concatenate([cloud, [[0, 0, 2.0]]]), on_surface_tol=1e-9)
+    assert not bad["closed_manifold"] and not bad["oriented"]
+    assert bad["self_intersections"] > 0
+    assert bad["n_outside"] >= 1 and len(cloud) in bad["outside"]
