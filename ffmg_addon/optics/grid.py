@@ -53,10 +53,13 @@ def make_grid(lo, hi, resolution: int, max_memory_mb: float = 2048.0) -> GridSpe
 def convergence_bounds(records, padding: float = 0.1, sources=None):
     """A box around where the reflected rays converge: (lo, hi).
 
-    For each source, P is the point nearest (least squares) to all its reflected lines;
-    each ray contributes its closest approach to P (on the half-line beyond its last hit).
-    The box holds all of them, grown by ``padding`` × its size on every side (and is at
-    least 2% of the typical hit-to-P distance across, so a perfect focus still gets a box).
+    For each source, P is the point nearest (least squares) to all its reflected lines and
+    a is the beam's mean reflected direction. Each ray contributes its closest approach
+    (on the half-line beyond its last hit) to P, which spans the blur around P, and to the
+    line through P along a, which spans the focal region along the beam (for a sphere,
+    every axial crossing from the marginal one up to the paraxial focus). The box holds
+    all of them, grown by ``padding`` × its size on every side (and is at least 2% of the
+    typical hit-to-P distance across, so a perfect focus still gets a box).
     """
     v = np.asarray(records.valid)
     if not v.any():
@@ -73,9 +76,18 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
             P = np.linalg.solve(M, b)
         except np.linalg.LinAlgError:
             P = hs.mean(axis=0)
-        t = np.maximum(0.0, np.einsum("ij,ij->i", P - hs, ds))
+        w0 = hs - P
+        t = np.maximum(0.0, -np.einsum("ij,ij->i", w0, ds))
         pts.append(hs + t[:, None] * ds)
-        scales.append(np.median(np.linalg.norm(P - hs, axis=1)))
+        a = ds.mean(axis=0)
+        if np.linalg.norm(a) > 1e-9:
+            a = a / np.linalg.norm(a)
+            ba, dd, e = ds @ a, np.einsum("ij,ij->i", ds, w0), w0 @ a
+            denom = 1 - ba**2
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tl = np.where(denom > 1e-12, (ba * e - dd) / denom, t)
+            pts.append(hs + np.maximum(tl, 0.0)[:, None] * ds)
+        scales.append(np.median(np.linalg.norm(w0, axis=1)))
     pts = np.concatenate(pts)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre, half = (lo + hi) / 2, (hi - lo) / 2

@@ -97,9 +97,11 @@ class MeshTracer:
         cell = float((hi - lo).max() / n)
         shape = tuple(int(s) for s in np.maximum(1, np.ceil((hi - lo) / cell)))
         self.grid = GridSpec(lo, cell, shape)
-        # Bin triangles by their bounding boxes.
-        tlo = np.floor((np.minimum(np.minimum(a, b), c) - lo) / cell).astype(np.int64)
-        thi = np.floor((np.maximum(np.maximum(a, b), c) - lo) / cell).astype(np.int64)
+        # Bin triangles by their bounding boxes, grown a little so that a triangle lying in a
+        # cell wall is found from the cells on both sides.
+        grow = 1e-9 * cell
+        tlo = np.floor((np.minimum(np.minimum(a, b), c) - grow - lo) / cell).astype(np.int64)
+        thi = np.floor((np.maximum(np.maximum(a, b), c) + grow - lo) / cell).astype(np.int64)
         tlo = np.clip(tlo, 0, np.array(shape) - 1)
         thi = np.clip(thi, 0, np.array(shape) - 1)
         ext = thi - tlo + 1
@@ -127,7 +129,7 @@ class MeshTracer:
         best_t = np.full(n, np.inf)
         best_f = np.full(n, -1, dtype=np.int64)
         t_min = np.broadcast_to(np.asarray(t_min, dtype=float), (n,))
-        for r, c, _ in traverse(o, d, 0.0, np.inf, self.grid, chunk=chunk, min_length=0.0):
+        for r, c, _ in traverse(o, d, 0.0, np.inf, self.grid, chunk=chunk):
             occ = self.occupied[c]
             r, c = r[occ], c[occ]
             cnt = self.cell_start[c + 1] - self.cell_start[c]

@@ -145,9 +145,7 @@ def pupil_points(n: int, sampling: str, kind: str = "DISC", seed: int = 0, strea
         return u * 2 - 1
     if kind == "DISC":
         return _hexapolar_disc(n) if sampling == "HEXAPOLAR" else _square_disc(n)
-    p = _grid_rect(n, 1.0, aspect, sampling == "HEXAPOLAR")
-    p[:, 1] /= aspect
-    return p
+    return _grid_rect(n, 1.0, aspect, sampling == "HEXAPOLAR")
 
 
 def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int = 0) -> RaySet:

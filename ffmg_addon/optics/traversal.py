@@ -74,7 +74,7 @@ def traverse(
     if n_all == 0:
         return
     ta_all, tb_all = clip_to_box(o_all, d_all, t0, t1, lo, grid.hi)
-    eps = min_length * grid.cell
+    eps = max(min_length, 1e-12) * grid.cell  # never 0: round-off visits past the exit must drop
     strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
     for start in range(0, n_all, chunk):
         sl = slice(start, min(start + chunk, n_all))
