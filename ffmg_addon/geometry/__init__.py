@@ -3,17 +3,17 @@ pass (enclosure by winding numbers, closed oriented 2-manifold, no self-intersec
 the measures a wrap reports (volume, area, distances, curvature).
 
 Modules: ``mesh`` (topology, normals, volume, area), ``winding`` (exact and fast generalized
-winding numbers), ``distance`` (point–triangle and point–mesh distances), ``intersect``
+winding numbers), ``closest`` (closest points on segments and triangles), ``tree`` (a balanced face tree and
+closest points on a mesh), ``distance`` (point–mesh distances and surface samples), ``intersect``
 (triangle–triangle tests and self-intersections), ``curvature`` (discrete mean and Gaussian
 curvature), ``validate`` (enclosure and the whole Step 5 in one call).
 """
 
+from .closest import point_segment_distance, point_triangle_distance
 from .curvature import angle_defects, corner_angles, mean_curvature_normal, mean_gaussian_curvature, mixed_voronoi_areas
 from .distance import (
     FaceIndex,
     closest_points_on_mesh,
-    point_segment_distance,
-    point_triangle_distance,
     points_near_surface,
     surface_samples,
     surface_to_cloud_distance,
@@ -41,11 +41,14 @@ from .mesh import (
     vertex_normals,
     volume,
 )
+from .tree import FaceTree, balanced_face_order
 from .validate import default_surface_tol, enclosed, validate_surface
 from .winding import WindingTree, solid_angles, winding_number, winding_number_brute
 
 __all__ = [
     "FaceIndex",
+    "FaceTree",
+    "balanced_face_order",
     "angle_defects",
     "corner_angles",
     "mean_curvature_normal",

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .mesh import _faces
+from .tree import balanced_face_order
 
 FOUR_PI = 4.0 * np.pi
 
@@ -116,21 +117,8 @@ class WindingTree:
         offset = v.mean(axis=0) if len(v) else np.zeros(3)
         tri = (v - offset)[f]  # F×3×3
         F = len(f)
-        depth = max(0, int(np.ceil(np.log2(max(F, 1) / leaf_size))))
         cen = tri.mean(axis=1)
-        perm = np.arange(F)
-        bounds = [(F * np.arange(2**lv + 1)) >> lv for lv in range(depth + 1)]
-        # Sort each node's faces along its longest centroid extent, level by level.
-        for lv in range(depth):
-            b = bounds[lv]
-            starts = b[:-1]
-            c = cen[perm]
-            lo = np.minimum.reduceat(c, starts, axis=0)
-            hi = np.maximum.reduceat(c, starts, axis=0)
-            axis = np.argmax(hi - lo, axis=1)
-            node = np.repeat(np.arange(len(starts)), np.diff(b))
-            key = c[np.arange(F), axis[node]]
-            perm = perm[np.lexsort((key, node))]
+        perm, bounds, depth = balanced_face_order(cen, leaf_size)
         tri = tri[perm]
         cen = cen[perm]
         Nt = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area·normal

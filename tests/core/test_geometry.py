@@ -10,7 +10,7 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
 from ffmg_addon.geometry import (
-    FaceIndex,
+    FaceTree,
     WindingTree,
     angle_defects,
     area,
@@ -483,8 +483,14 @@ def test_closest_points_on_mesh_vs_brute_force():
     np.testing.assert_allclose(db[np.arange(len(pts)), fi], d, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(pts - q, axis=1), d, atol=1e-12)
     # Reusing a prebuilt index gives the same answer.
-    d2, _, _ = closest_points_on_mesh(v, f, pts, index=FaceIndex(v, f))
+    d2, _, _ = closest_points_on_mesh(v, f, pts, tree=FaceTree.build(v, f))
     np.testing.assert_array_equal(d, d2)
+    # A distance bound: nearer points unchanged, farther ones reported as missing.
+    d3, f3, q3 = closest_points_on_mesh(v, f, pts, max_distance=0.3)
+    near = d <= 0.3
+    np.testing.assert_array_equal(d3[near], d[near])
+    assert np.all(np.isinf(d3[~near])) and np.all(f3[~near] == -1) and np.isnan(q3[~near]).all()
+    assert 0 < near.sum() < len(pts)
 
 
 def test_surface_to_cloud_distance():
