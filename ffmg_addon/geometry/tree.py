@@ -120,7 +120,7 @@ class FaceTree:
                 qi, node = qi[keep], node[keep]
                 if lv < self.depth:
                     qi = np.repeat(qi, 2)
-                    node = 2 * np.repeat(node, 2) + np.tile(np.array([0, 1]), len(node))
+                    node = 2 * np.repeat(node, 2) + (np.arange(2 * len(node)) & 1)
             # Leaves: the faces whose boxes come within the bound, then exact distances.
             pf_q, pf_f = [], []
             step = max(1, budget // L)

@@ -21,12 +21,13 @@ def default_surface_tol(vertices, points=None) -> float:
     return 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
 
 
-def enclosed(vertices, faces, points, on_surface_tol: float | None = None, beta: float = 2.0, index=None):
+def enclosed(vertices, faces, points, on_surface_tol: float | None = None, beta: float = 1.5, index=None):
     """Bool (P,): the point is inside the mesh (winding number > 0.5) or within
     ``on_surface_tol`` of its surface (points the foil snapped onto count as enclosed).
 
     ``on_surface_tol`` defaults to ``default_surface_tol``. The winding number is evaluated only
-    for points not already on the surface.
+    for points not already on the surface, with the fast tree at ``beta`` = 1.5 (errors of a
+    few hundredths, far below the ½ that would flip a point; twice as fast as β = 2).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     f = _faces(faces)

@@ -117,6 +117,8 @@ class WindingTree:
         offset = v.mean(axis=0) if len(v) else np.zeros(3)
         tri = (v - offset)[f]  # F×3×3
         F = len(f)
+        if F == 0:
+            return cls(tri=tri.reshape(0, 3, 3), bounds=[np.zeros(2, np.int64)], coef=[], pr=[], offset=offset, depth=0)
         cen = tri.mean(axis=1)
         perm, bounds, depth = balanced_face_order(cen, leaf_size)
         tri = tri[perm]
@@ -228,7 +230,7 @@ class WindingTree:
                 qi, node = qi[~far], node[~far]
                 if lv < self.depth:
                     qi = np.repeat(qi, 2)
-                    node = (2 * np.repeat(node, 2)) + np.tile(np.array([0, 1]), len(node))
+                    node = 2 * np.repeat(node, 2) + (np.arange(2 * len(node)) & 1)
             if len(qi):
                 self._near(qi, node, q, acc, budget)
             out[cs : cs + chunk] = acc
@@ -253,6 +255,8 @@ def winding_number(
     """
     f = _faces(faces)
     points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros(len(points))
     if method == "brute" or (method == "auto" and tree is None and len(points) * len(f) <= 2_000_000):
         return winding_number_brute(vertices, f, points)
     if method not in ("auto", "fast"):

@@ -570,3 +570,29 @@ def test_validate_surface():
     assert not bad["closed_manifold"] and not bad["oriented"]
     assert bad["self_intersections"] > 0
     assert bad["n_outside"] >= 1 and len(cloud) in bad["outside"]
+
+
+def test_small_and_empty_inputs():
+    v, f = tetrahedron()
+    p = np.array([[0.1, 0.1, 0.1], [2.0, 2.0, 2.0]])
+    none = np.zeros((0, 3), int)
+    # A tree smaller than one leaf is exact.
+    np.testing.assert_allclose(winding_number(v, f, p, method="fast"), [1, 0], atol=1e-12)
+    np.testing.assert_array_equal(winding_number(v, none, p, method="fast"), 0)
+    assert enclosed(v, f, p).tolist() == [True, False]
+    assert not enclosed(v, none, p).any()
+    assert enclosed(v, f, np.zeros((0, 3))).shape == (0,)
+    d, fi, q = closest_points_on_mesh(v, none, p)
+    assert np.isinf(d).all() and (fi == -1).all()
+    d, fi, q = closest_points_on_mesh(v, f[:1], p)
+    np.testing.assert_allclose(d[0], 0.1)
+    assert self_intersections(v, f[:1]).shape == (0, 2)
+    assert intersecting_pairs_between(v, f, []).shape == (0, 2)
+    rep = validate_surface(v, none, p)
+    assert rep["n_outside"] == 2 and not rep["closed_manifold"]
+
+
+def test_enclosed_default_tolerance_counts_vertices():
+    v, f = icosphere(2, 3.0, centre=(5.0, 5.0, 5.0))
+    assert enclosed(v, f, v).all()  # the default tolerance is 1e-9 of the size
+    assert validate_surface(v, f, v)["enclosed_fraction"] == 1.0
