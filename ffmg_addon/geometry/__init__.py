@@ -22,6 +22,7 @@ from .intersect import (
     brute_force_intersections,
     candidate_pairs,
     intersecting_pairs_between,
+    segments_triangles_intersect,
     self_intersections,
     triangle_pairs_intersect,
 )
@@ -76,6 +77,7 @@ __all__ = [
     "point_segment_distance",
     "point_triangle_distance",
     "points_near_surface",
+    "segments_triangles_intersect",
     "self_intersections",
     "solid_angles",
     "surface_samples",

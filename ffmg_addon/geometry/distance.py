@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .closest import point_triangle_distance
+from .closest import point_triangle_distance  # also importable from here (foil.collision does)
 from .mesh import _faces, edges_of, face_centroids
 from .tree import FaceTree
 

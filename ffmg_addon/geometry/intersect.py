@@ -131,6 +131,42 @@ def triangle_pairs_intersect(A, B, eps: float = 1e-12) -> np.ndarray:
     return out
 
 
+def segments_triangles_intersect(P, Q, A, eps: float = 1e-12) -> np.ndarray:
+    """Bool (N,): does the closed segment P[i]Q[i] (N×3 each) meet the closed triangle A[i]
+    (N×3×3)? For example, a vertex's path during a step against a face. Same predicates and
+    tolerance as ``triangle_pairs_intersect``; segments in the triangle's plane are decided in 2D."""
+    P = np.asarray(P, dtype=float).reshape(-1, 3)
+    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+    A = np.asarray(A, dtype=float).reshape(-1, 3, 3)
+    n = len(A)
+    if n == 0:
+        return np.zeros(0, bool)
+    o = A[:, :1, :]
+    A = A - o
+    P = P - o[:, 0]
+    Q = Q - o[:, 0]
+    L = np.maximum(np.abs(A).max(axis=(1, 2)), np.maximum(np.abs(P).max(axis=1), np.abs(Q).max(axis=1)))
+    L = np.where(L > 0, L, 1.0)
+    tol3 = eps * L**3
+    nA = np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0])
+    deg = np.linalg.norm(nA, axis=1) <= eps * L**2
+    sp = _snap(np.einsum("ni,ni->n", nA, P - A[:, 0]), tol3)
+    sq = _snap(np.einsum("ni,ni->n", nA, Q - A[:, 0]), tol3)
+    out = np.zeros(n, bool)
+    gen = (sp * sq <= 0) & ~((sp == 0) & (sq == 0)) & ~deg
+    if gen.any():
+        p, d, t, tt = P[gen], Q[gen] - P[gen], A[gen], tol3[gen]
+        o1 = _snap(_det3(d, t[:, 0] - p, t[:, 1] - p), tt)
+        o2 = _snap(_det3(d, t[:, 1] - p, t[:, 2] - p), tt)
+        o3 = _snap(_det3(d, t[:, 2] - p, t[:, 0] - p), tt)
+        out[gen] = _same_sign3(o1, o2, o3)
+    cop = (sp == 0) & (sq == 0) & ~deg
+    if cop.any():
+        seg = np.stack([P[cop], Q[cop], Q[cop]], axis=1)  # a degenerate triangle: the segment
+        out[cop] = _coplanar_intersect(A[cop], seg, nA[cop], eps * L[cop] ** 2)
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # Mesh self-intersections
 # ---------------------------------------------------------------------------------------

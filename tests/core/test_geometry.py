@@ -28,6 +28,7 @@ from ffmg_addon.geometry import (
     mean_gaussian_curvature,
     mixed_voronoi_areas,
     point_triangle_distance,
+    segments_triangles_intersect,
     self_intersections,
     surface_to_cloud_distance,
     triangle_pairs_intersect,
@@ -596,3 +597,42 @@ def test_enclosed_default_tolerance_counts_vertices():
     v, f = icosphere(2, 3.0, centre=(5.0, 5.0, 5.0))
     assert enclosed(v, f, v).all()  # the default tolerance is 1e-9 of the size
     assert validate_surface(v, f, v)["enclosed_fraction"] == 1.0
+
+
+def _lp_segment_triangle(p, q, A):
+    """Independent truth: t ∈ [0, 1], λ ≥ 0, Σλ = 1 with p + t (q − p) = λ·A."""
+    Aeq = np.zeros((4, 4))
+    Aeq[:3, 0] = q - p
+    Aeq[:3, 1:] = -A.T
+    Aeq[3, 1:] = 1
+    res = linprog(np.zeros(4), A_eq=Aeq, b_eq=np.r_[-p, 1.0], bounds=[(0, 1)] + [(0, None)] * 3, method="highs")
+    return res.status == 0
+
+
+def test_segments_triangles_vs_linear_programming():
+    rng = np.random.default_rng(8)
+    n = 200
+    A = rng.normal(size=(n, 3, 3))
+    P, Q = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    got = segments_triangles_intersect(P, Q, A)
+    truth = np.array([_lp_segment_triangle(p, q, a) for p, q, a in zip(P, Q, A)])
+    assert 0.1 < truth.mean() < 0.9
+    np.testing.assert_array_equal(got, truth)
+    # Hand-made: through the face, ending on it, in its plane crossing an edge, in-plane outside, above.
+    T = np.repeat(T0[None], 5, axis=0)
+    P = np.array([[0.2, 0.2, -1], [0.2, 0.2, 1], [-1, 0.3, 0], [2, 2, 0], [0.2, 0.2, 1e-7]])
+    Q = np.array([[0.2, 0.2, 1], [0.2, 0.2, 0], [0.3, 0.3, 0], [3, 2, 0], [0.2, 0.2, 1]])
+    assert segments_triangles_intersect(P, Q, T).tolist() == [True, True, True, False, False]
+
+
+def test_fast_winding_number_on_an_open_mesh():
+    # A hemisphere (open): the generalized winding number is smooth and not 0/1; the tree must
+    # still match the exact sum.
+    v, f = icosphere(4)
+    keep = v[f].mean(axis=1)[:, 2] > 0
+    f = f[keep]
+    rng = np.random.default_rng(9)
+    p = rng.uniform(-1.5, 1.5, (1500, 3))
+    exact = winding_number_brute(v, f, p)
+    assert 0.05 < np.abs(exact - np.round(exact)).mean()  # genuinely fractional values
+    np.testing.assert_allclose(WindingTree.build(v, f).query(p), exact, atol=1e-2)
