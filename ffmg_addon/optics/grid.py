@@ -83,10 +83,11 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
         if np.linalg.norm(a) > 1e-9:
             a = a / np.linalg.norm(a)
             ba, dd, e = ds @ a, np.einsum("ij,ij->i", ds, w0), w0 @ a
-            denom = 1 - ba**2
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tl = np.where(denom > 1e-12, (ba * e - dd) / denom, t)
-            pts.append(hs + np.maximum(tl, 0.0)[:, None] * ds)
+            denom = 1 - ba**2  # sin² of the angle to the line
+            # Rays nearly parallel to the line have no well-defined closest approach to it.
+            steep = denom > max(1e-12, 0.01 * float(denom.max()))
+            tl = (ba[steep] * e[steep] - dd[steep]) / denom[steep]
+            pts.append(hs[steep] + np.maximum(tl, 0.0)[:, None] * ds[steep])
         scales.append(np.median(np.linalg.norm(w0, axis=1)))
     pts = np.concatenate(pts)
     lo, hi = pts.min(axis=0), pts.max(axis=0)

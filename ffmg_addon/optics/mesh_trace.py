@@ -89,6 +89,7 @@ class MeshTracer:
         good = ~self.degenerate
         self.flat_normals[good] = face_normals(v, f[good])
         self.e1, self.e2, self.v0 = b - a, c - a, a
+        self._e1, self._e2, self._v0 = (np.ascontiguousarray(x.T) for x in (b - a, c - a, a))
         lo, hi = v.min(axis=0), v.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
         pad = 1e-6 * self.diagonal + 1e-12
@@ -129,6 +130,7 @@ class MeshTracer:
         best_t = np.full(n, np.inf)
         best_f = np.full(n, -1, dtype=np.int64)
         t_min = np.broadcast_to(np.asarray(t_min, dtype=float), (n,))
+        oT, dT = np.ascontiguousarray(o.T), np.ascontiguousarray(d.T)
         for r, c, _ in traverse(o, d, 0.0, np.inf, self.grid, chunk=chunk):
             occ = self.occupied[c]
             r, c = r[occ], c[occ]
@@ -139,7 +141,7 @@ class MeshTracer:
             if skip_face is not None:
                 keep = ff != skip_face[rr]
                 rr, ff = rr[keep], ff[keep]
-            t = self._moller_trumbore(o[rr], d[rr], ff)
+            t = self._moller_trumbore(oT[:, rr], dT[:, rr], ff)
             ok = np.isfinite(t) & (t > t_min[rr])
             rr, ff, t = rr[ok], ff[ok], t[ok]
             better = t < best_t[rr]
@@ -155,16 +157,20 @@ class MeshTracer:
         return best_t, best_f, hit
 
     def _moller_trumbore(self, o, d, f, tol: float = 1e-10):
-        e1, e2 = self.e1[f], self.e2[f]
-        pvec = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, pvec)
+        """t of each (ray, triangle) pair, inf where it misses; o, d are (3, M) component rows."""
+        ox, oy, oz = o
+        dx, dy, dz = d
+        e1x, e1y, e1z = (c[f] for c in self._e1)
+        e2x, e2y, e2z = (c[f] for c in self._e2)
+        tx, ty, tz = ox - self._v0[0][f], oy - self._v0[1][f], oz - self._v0[2][f]
+        px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x  # d × e2
+        det = e1x * px + e1y * py + e1z * pz
+        qx, qy, qz = ty * e1z - tz * e1y, tz * e1x - tx * e1z, tx * e1y - ty * e1x  # t × e1
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / det
-            tvec = o - self.v0[f]
-            u = np.einsum("ij,ij->i", tvec, pvec) * inv
-            qvec = np.cross(tvec, e1)
-            v = np.einsum("ij,ij->i", d, qvec) * inv
-            t = np.einsum("ij,ij->i", e2, qvec) * inv
+            u = (tx * px + ty * py + tz * pz) * inv
+            v = (dx * qx + dy * qy + dz * qz) * inv
+            t = (e2x * qx + e2y * qy + e2z * qz) * inv
         ok = (np.abs(det) > 1e-300) & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol)
         return np.where(ok, t, np.inf)
 

@@ -45,6 +45,8 @@ class Aperture:
     z_rim: float
     z_start: float
     center: tuple[float, float] = (0.0, 0.0)
+    hull: tuple | None = None  # convex polygon (x, y) in local coordinates that rays must enter
+    hull_area: float = 0.0
 
 
 @dataclass
@@ -71,7 +73,13 @@ def aperture_for_surface(surface, margin: float | None = None) -> Aperture:
 
 
 def aperture_for_points(points: np.ndarray, margin: float | None = None) -> Aperture:
-    """The aperture of any mesh seen along local −Z: the rectangle around its XY footprint."""
+    """The aperture of any mesh seen along local −Z: the convex hull of its XY footprint.
+
+    Rays are spread over the hull (an even lattice or uniform random points in its
+    bounding rectangle, kept inside the hull), so a round mirror is not lit in its corners.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
         raise OpticsError("The mirror has no vertices: there is nothing for the light to hit")
@@ -81,7 +89,32 @@ def aperture_for_points(points: np.ndarray, margin: float | None = None) -> Aper
         raise OpticsError("The mirror has no extent across its axis (local X and Y): rays along −Z cannot hit it")
     margin = 0.1 * float(max(half[0], half[1], hi[2] - lo[2])) if margin is None else margin
     c = (lo + hi) / 2
-    return Aperture("RECT", float(half[0]), float(half[1]), float(hi[2]), float(hi[2] + margin), (c[0], c[1]))
+    try:
+        hull = ConvexHull(p[:, :2])
+        poly = hull.points[hull.vertices]
+        area = float(hull.volume)
+    except QhullError:
+        poly, area = None, 4 * half[0] * half[1]
+    return Aperture(
+        "RECT",
+        float(half[0]),
+        float(half[1]),
+        float(hi[2]),
+        float(hi[2] + margin),
+        (c[0], c[1]),
+        hull=None if poly is None else tuple(map(tuple, poly)),
+        hull_area=area,
+    )
+
+
+def _inside_polygon(pts, poly):
+    """True for points inside the convex polygon ``poly`` (counter-clockwise, as Qhull gives it in 2D)."""
+    poly = np.asarray(poly)
+    nxt = np.roll(poly, -1, axis=0)
+    inside = np.ones(len(pts), dtype=bool)
+    for a, b in zip(poly, nxt):
+        inside &= (b[0] - a[0]) * (pts[:, 1] - a[1]) - (b[1] - a[1]) * (pts[:, 0] - a[0]) >= 0
+    return inside
 
 
 # -- pupil sampling on the unit disc / unit square --------------------------------------
@@ -148,6 +181,26 @@ def pupil_points(n: int, sampling: str, kind: str = "DISC", seed: int = 0, strea
     return _grid_rect(n, 1.0, aspect, sampling == "HEXAPOLAR")
 
 
+def _hull_points(aperture: Aperture, n: int, sampling: str, seed: int, stream: int) -> np.ndarray:
+    """About n points spread evenly over the aperture's hull (exactly n for RANDOM)."""
+    rect = 4 * aperture.half_x * aperture.half_y
+    frac = min(1.0, max(aperture.hull_area / rect, 1e-6))
+    aspect = aperture.half_y / aperture.half_x
+    scale = np.array([aperture.half_x, aperture.half_y])
+    if sampling != "RANDOM":
+        uv = pupil_points(int(np.ceil(n / frac)), sampling, "RECT", seed, stream, aspect)
+        xy = np.asarray(aperture.center) + uv * scale
+        return xy[_inside_polygon(xy, aperture.hull)]
+    rng = np.random.default_rng([int(seed), int(stream)])
+    out, have = [], 0
+    while have < n:
+        xy = np.asarray(aperture.center) + (rng.random((int((n - have) / frac * 1.1) + 16, 2)) * 2 - 1) * scale
+        xy = xy[_inside_polygon(xy, aperture.hull)]
+        out.append(xy)
+        have += len(xy)
+    return np.concatenate(out)[:n]
+
+
 def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int = 0) -> RaySet:
     """Rays of every source, in the mirror's local frame, starting on the plane z = z_start."""
     sources = list(sources)
@@ -161,10 +214,13 @@ def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int =
                 f"Source {i} has a field angle of {s.field_angle:g}°: it must be below 90° to reach the mirror"
             )
         aspect = aperture.half_y / aperture.half_x
-        uv = pupil_points(s.ray_count, sampling, aperture.kind, seed, i, aspect)
-        p = np.empty((len(uv), 3))
-        p[:, 0] = aperture.center[0] + uv[:, 0] * aperture.half_x
-        p[:, 1] = aperture.center[1] + uv[:, 1] * aperture.half_y
+        if aperture.hull is None:
+            uv = pupil_points(s.ray_count, sampling, aperture.kind, seed, i, aspect)
+            xy = np.asarray(aperture.center) + uv * [aperture.half_x, aperture.half_y]
+        else:
+            xy = _hull_points(aperture, s.ray_count, sampling, seed, i)
+        p = np.empty((len(xy), 3))
+        p[:, :2] = xy
         p[:, 2] = aperture.z_rim
         # Back along −d from the rim plane up to the start plane.
         t = (aperture.z_start - aperture.z_rim) / (-d[2])

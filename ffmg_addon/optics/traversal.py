@@ -16,6 +16,8 @@ import numpy as np
 
 from .errors import OpticsError
 
+_NEVER = 1e300
+
 
 @dataclass(frozen=True)
 class GridSpec:
@@ -90,8 +92,9 @@ def traverse(
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
             wall = lo + (idx + (step > 0)) * grid.cell
-            tmax = np.where(step != 0, (wall - o) * inv, np.inf)
-            tdelta = np.where(step != 0, grid.cell * np.abs(inv), np.inf)
+            # A huge finite time (not inf) for axes the ray does not move along: inf · 0 is NaN.
+            tmax = np.where(step != 0, (wall - o) * inv, _NEVER)
+            tdelta = np.where(step != 0, grid.cell * np.abs(inv), _NEVER)
         # The grid exit is already in t_end (clip_to_box), so a ray stops when its next wall
         # lies beyond t_end; a wall crossed at the exit by round-off leaves a visit shorter
         # than eps, which is dropped like any other grazing visit.
@@ -103,22 +106,22 @@ def traverse(
         out_r, out_c, out_l = [], [], []
         n = len(ray)
         while n:
-            mx = (tx <= ty) & (tx <= tz)
-            my = (ty <= tz) & ~mx
-            mz = ~(mx | my)
-            t_wall = np.where(mx, tx, np.where(my, ty, tz))
-            t_next = np.minimum(t_wall, t_end)
-            length = t_next - t_cur
+            # Leave through the nearest wall; on an exact tie (a corner or an edge) step
+            # through every tied wall at once, so the cells touched only there are skipped.
+            t_wall = np.minimum(np.minimum(tx, ty), tz)
+            length = np.minimum(t_wall, t_end)
+            length -= t_cur
             good = length > eps
             if with_rays:
                 out_r.append(ray[good])
             out_c.append(flat[good])
             out_l.append(length[good])
-            t_cur = t_next
-            np.add(tx, dx, out=tx, where=mx)
-            np.add(ty, dy, out=ty, where=my)
-            np.add(tz, dz, out=tz, where=mz)
-            flat = flat + np.where(mx, fx, np.where(my, fy, fz))
+            t_cur = t_wall
+            # (Multiplying by the masks is several times faster than ufunc ``where=``.)
+            for t_a, d_a, f_a in ((tx, dx, fx), (ty, dy, fy), (tz, dz, fz)):
+                m = t_a == t_wall
+                t_a += d_a * m
+                flat += f_a * m
             alive = t_wall < t_end
             n_alive = int(np.count_nonzero(alive))
             if n_alive < 0.8 * n:
@@ -127,7 +130,8 @@ def traverse(
                 tx, ty, tz, dx, dy, dz, fx, fy, fz = (a[sel] for a in (tx, ty, tz, dx, dy, dz, fx, fy, fz))
                 n = n_alive
             elif n_alive < n:
-                t_end = np.where(alive, t_end, t_next)  # dead rays stay put and emit zero lengths
+                # Dead rays stay in the chunk but emit only negative lengths from now on.
+                t_end = np.where(alive, t_end, -np.inf)
         yield (np.concatenate(out_r) if with_rays else None), np.concatenate(out_c), np.concatenate(out_l)
 
 

@@ -1,0 +1,105 @@
+"""Rays per second for the optics core: analytic tracing, mesh tracing, density binning.
+
+    .venv/bin/python bench/bench_optics.py [--rays 200000] [--resolution 128] [--repeat 3]
+
+Prints one line per measurement (best of --repeat) and, with --json PATH, writes them.
+When the bpy module is importable it also times a bare Python loop of
+mathutils.bvhtree.BVHTree.ray_cast over the same rays and mesh, the yardstick of the issue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ffmg_addon.mirrors import MirrorSurface, mirror_mesh  # noqa: E402
+from ffmg_addon.optics.grid import convergence_bounds, density_grid, focal_body, make_grid  # noqa: E402
+from ffmg_addon.optics.mesh_trace import MeshTracer  # noqa: E402
+from ffmg_addon.optics.records import RayRecords  # noqa: E402
+from ffmg_addon.optics.sources import Source, aperture_for_surface, make_rays  # noqa: E402
+from ffmg_addon.optics.trace import trace, trace_surface  # noqa: E402
+
+
+def best(fn, repeat):
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rays", type=int, default=200_000)
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--mesh-rings", type=int, default=64, help="rings of the tessellated sphere (6·n² triangles)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-bpy", action="store_true", help="skip the BVHTree loop even if bpy is importable")
+    ap.add_argument("--json", default="")
+    a = ap.parse_args(argv)
+
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    rays = make_rays(aperture_for_surface(s), [Source(a.rays)], "RANDOM", 0)
+    n = len(rays)
+    results = {"rays": n, "resolution": a.resolution}
+
+    def report(key, seconds, count=n, extra=""):
+        results[key] = {"seconds": seconds, "rays_per_second": count / seconds}
+        print(f"{key:<28} {seconds:8.3f} s  {count / seconds:12,.0f} rays/s  {extra}")
+
+    t, res = best(lambda: trace_surface(s, rays.origins, rays.directions), a.repeat)
+    report("analytic_trace", t)
+    rec = RayRecords.from_trace(rays.origins, rays.source, res)
+
+    v, f, vn = mirror_mesh(s, a.mesh_rings)
+    t_build, tracer = best(lambda: MeshTracer(v, f, vn), a.repeat)
+    t, mres = best(lambda: trace(tracer.intersector(), rays.origins, rays.directions), a.repeat)
+    report("mesh_trace", t, extra=f"({len(f)} triangles; broad phase built in {t_build:.3f} s)")
+    results["mesh_triangles"] = len(f)
+
+    lo, hi = convergence_bounds(rec, 0.1)
+    g_auto = make_grid(lo, hi, a.resolution)
+    t, dg = best(lambda: density_grid(rec, g_auto), a.repeat)
+    report("binning_auto_box", t, extra=f"(grid {g_auto.shape[0]}×{g_auto.shape[1]}×{g_auto.shape[2]})")
+    c, half = (lo + hi) / 2, (hi - lo).max() / 2
+    g_cube = make_grid(c - half, c + half, a.resolution)
+    t, dgc = best(lambda: density_grid(rec, g_cube), a.repeat)
+    report("binning_cube", t, extra=f"(grid {g_cube.shape[0]}×{g_cube.shape[1]}×{g_cube.shape[2]})")
+    t, fb = best(lambda: focal_body(dg.counts, g_auto, n, 0.01), a.repeat)
+    print(f"{'focal_body':<28} {t:8.3f} s  ({len(fb.density)} cells at ≥ 1%)")
+
+    if not a.no_bpy:
+        try:
+            import bpy  # noqa: F401
+            from mathutils import Vector
+            from mathutils.bvhtree import BVHTree
+        except ImportError:
+            print("bpy not importable: no BVHTree yardstick")
+        else:
+            bvh = BVHTree.FromPolygons([tuple(x) for x in v], [tuple(x) for x in f])
+            o_list = [Vector(x) for x in rays.origins]
+            d_list = [Vector(x) for x in rays.directions]
+
+            def loop():
+                cast = bvh.ray_cast
+                hits = 0
+                for o, d in zip(o_list, d_list):
+                    if cast(o, d)[0] is not None:
+                        hits += 1
+                return hits
+
+            t, _ = best(loop, a.repeat)
+            report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
