@@ -1,5 +1,21 @@
-"""FFMG, the flexible foil: parameters and the wrap itself (bpy-free)."""
+"""FFMG, the flexible foil: parameters and the wrap itself (bpy-free).
 
+``wrap(points, params)`` runs everything; ``start`` / ``step`` with a ``FoilState`` let a caller
+(Blender's modal operator) drive the run iteration by iteration and resume it after a reload.
+"""
+
+from .mesh import FoilError
 from .params import PRESSURE_MODES, FoilParams
+from .simulate import FoilResult, FoilState, initial_stats, start, step, wrap
 
-__all__ = ["FoilParams", "PRESSURE_MODES"]
+__all__ = [
+    "FoilError",
+    "FoilParams",
+    "FoilResult",
+    "FoilState",
+    "PRESSURE_MODES",
+    "initial_stats",
+    "start",
+    "step",
+    "wrap",
+]

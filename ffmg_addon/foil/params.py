@@ -26,6 +26,19 @@ class FoilParams:
         "multiplies the faces by up to 4. Paper: 3; typical 1 (coarse) to 5 (very fine)",
         min=0, max=7, soft_max=5,
     )
+    target_edge_length: float = param(
+        0.0,
+        "Target edge length L_min of the refinement (normalised units). 0 subdivides every face "
+        "each round (uniform); above 0, a face is refined while a vertex's mean edge length "
+        "exceeds L_min at hull vertices, or γ·L_min elsewhere (denser near hull vertices)",
+        min=0.0, max=2.0, soft_max=0.5, precision=4,
+    )
+    refinement_factor: float = param(
+        2.0,
+        "Refinement factor γ > 1 of the paper's criterion L_i > γ·L_min for vertices away from "
+        "the hull vertices (only used when the target edge length is above 0)",
+        name="Refinement Factor γ", min=1.0, max=100.0, soft_max=10.0,
+    )
     # Pressure and external forces
     pr_in: float = param(
         0.5,
@@ -135,6 +148,12 @@ class FoilParams:
         0.7,
         "Strain beyond which strain stiffening applies. Paper: 0.7; typical 0.5 to 1.0",
         min=0.0, max=100.0, soft_min=0.5, soft_max=1.0,
+    )
+    test_vertex_count: int = param(
+        3,
+        "Number of foil vertices whose pressure, elastic and total forces and displacement are "
+        "recorded every iteration (the paper's test-point analysis)",
+        min=0, max=100,
     )
     distance_factor_strength: float = param(
         1.0,

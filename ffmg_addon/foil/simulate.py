@@ -1,0 +1,703 @@
+"""The FFMG run: start (Steps 1–2), step (Steps 3–4, guarded), wrap (both, with history).
+
+Guarantees, at every iteration (see collision.py for the argument):
+
+1. every cloud point stays inside the foil or on it (a face never sweeps across a point);
+2. the foil stays a closed, consistently oriented 2-manifold (only vertices move; refinement
+   is conforming);
+3. no two faces that share no vertex intersect (their vertices' motions stay below the gap).
+
+The state is plain numpy arrays (``FoilState.to_dict`` / ``FoilState.from_dict``), so a run can
+be saved and resumed. Budgets and trees are caches rebuilt on demand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..params import validate
+from . import collision, forces, mesh
+from .mesh import FoilError
+from .params import FoilParams
+
+# Largest turn of a face normal accepted in one iteration (cosine); larger turns halve the step.
+MAX_TURN_COS = 0.5
+# Smallest face area accepted after a step (normalised units²).
+MIN_FACE_AREA = 1e-12
+# Budget cap as a multiple of m_tol: a face's budget never promises more than this.
+BUDGET_CAP_STEPS = 3.0
+# Pair-list radius as a multiple of m_tol: face pairs farther apart are not listed, and a face's
+# rows are rebuilt before it has travelled half this far.
+PAIR_RADIUS_STEPS = 4.0
+
+
+@dataclass
+class FoilState:
+    """Everything needed to continue a run, as plain arrays (normalised coordinates)."""
+
+    vertices: np.ndarray  # V×3, normalised
+    faces: np.ndarray  # F×3, outward
+    fixed: np.ndarray  # V bool
+    point_id: np.ndarray  # V int, cloud point (in the merged, normalised cloud) or -1
+    rest: np.ndarray  # E rest lengths, aligned with mesh.edge_topology(faces)
+    iteration: int
+    ramp: float  # current pressure ramp fraction in [0, 1]
+    centre: np.ndarray  # 3, normalisation: cloud = normalised * half + centre
+    half: np.ndarray  # 3
+    n_points: int  # size of the original cloud (a sanity check on resume)
+    flat: bool = False
+    converged: bool = False
+    test_vertices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    warnings: list = field(default_factory=list)
+    _cache: object = field(default=None, repr=False, compare=False)
+
+    def to_cloud(self, x: np.ndarray | None = None) -> np.ndarray:
+        x = self.vertices if x is None else x
+        return x * self.half + self.centre
+
+    def to_dict(self) -> dict:
+        """Plain numpy arrays / numbers / strings (np.savez-able)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if not f.name.startswith("_")}
+        d["warnings"] = np.array(self.warnings, dtype=str)
+        for k in ("iteration", "ramp", "n_points", "flat", "converged"):
+            d[k] = np.asarray(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> FoilState:
+        g = {k: np.asarray(d[k]) for k in d}
+        return cls(
+            vertices=g["vertices"].astype(np.float64),
+            faces=g["faces"].astype(np.int64),
+            fixed=g["fixed"].astype(bool),
+            point_id=g["point_id"].astype(np.int64),
+            rest=g["rest"].astype(np.float64),
+            iteration=int(g["iteration"]),
+            ramp=float(g["ramp"]),
+            centre=g["centre"].astype(np.float64),
+            half=g["half"].astype(np.float64),
+            n_points=int(g["n_points"]),
+            flat=bool(g.get("flat", False)),
+            converged=bool(g.get("converged", False)),
+            test_vertices=g.get("test_vertices", np.zeros(0)).astype(np.int64),
+            warnings=[str(w) for w in g.get("warnings", [])],
+        )
+
+
+@dataclass
+class FoilResult:
+    vertices: np.ndarray  # V×3 in the cloud's coordinates
+    faces: np.ndarray
+    iterations: int
+    history: dict  # name -> array over iterations 0..iterations
+    warnings: list
+    state: FoilState
+    converged: bool
+    stopped: bool  # the callback asked to stop
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _check_params(params: FoilParams) -> None:
+    problems = validate(params)
+    if problems:
+        raise FoilError("Invalid foil settings: " + "; ".join(problems))
+
+
+def _normalised_cloud(points, state_or_none=None):
+    p = mesh.check_points(points)
+    if state_or_none is None:
+        centre, half = mesh.normalisation(p)
+    else:
+        centre, half = state_or_none.centre, state_or_none.half
+    q = mesh.unique_points((p - centre) / half)
+    return p, q, centre, half
+
+
+class _Work:
+    """Topology, trees and budgets for one state (rebuilt when the topology changes)."""
+
+    def __init__(self, state: FoilState, q: np.ndarray, params: FoilParams):
+        self.q = q
+        self.tree = cKDTree(q)
+        self.claimed = np.zeros(len(q), dtype=bool)
+        pid = state.point_id
+        self.claimed[pid[pid >= 0]] = True
+        self.com = q.mean(axis=0)
+        self.cap = BUDGET_CAP_STEPS * params.m_tol
+        self.pair_radius = PAIR_RADIUS_STEPS * params.m_tol
+        self.local_centres = None
+        self.local_age = 0
+        self.topology(state)
+
+    def topology(self, state: FoilState):
+        x, f = state.vertices, state.faces
+        nv = len(x)
+        self.edges, self.face_edge = mesh.edge_topology(f, nv)
+        self.S = forces.edge_incidence(self.edges, nv)
+        self.T = forces.face_incidence(f, nv)
+        self.A = mesh.adjacency(self.edges, nv)
+        self.degree = np.asarray(self.A.sum(axis=1)).ravel()
+        self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
+        self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
+        nf = len(f)
+        self.r_point = np.zeros(nf)  # remaining point budget
+        self.c_point = np.zeros(nf)  # point clearance at the last refresh
+        self.age = np.full(nf, 10**6)
+        # face-pair list (a Verlet list): pairs closer than pair_radius, with a distance lower
+        # bound and the relative motion accumulated since it was computed
+        self.pi = np.zeros(0, dtype=np.int64)
+        self.pj = np.zeros(0, dtype=np.int64)
+        self.pdist = np.zeros(0)
+        self.pacc = np.zeros(0)
+        self.travel = np.zeros(nf)  # absolute motion of each face since its rows were built
+        self.built = np.zeros(nf, dtype=bool)
+        self.mobility_dirty = True
+        self.mobility = np.ones(nv)
+
+    # -- per-vertex reductions over incident faces
+    def vmin(self, per_face):
+        return np.minimum.reduceat(per_face[self.vf], self.vf_ptr[:-1])
+
+    def vmax(self, per_face):
+        return np.maximum.reduceat(per_face[self.vf], self.vf_ptr[:-1])
+
+    def refresh_points(self, state: FoilState, sel):
+        """Recompute the point budgets of the faces sel."""
+        if len(sel) == 0:
+            return
+        x, f = state.vertices, state.faces
+        cp = collision.point_clearance(x[f[sel]], state.point_id[f[sel]], self.tree, self.q, self.cap)
+        self.r_point[sel] = self.c_point[sel] = cp
+        self.age[sel] = 0
+
+    def rebuild_pairs(self, state: FoilState, sel, movable):
+        """Rebuild the pair-list rows of the faces sel at the current positions."""
+        if len(sel) == 0:
+            return
+        x, f = state.vertices, state.faces
+        in_sel = np.zeros(len(f), dtype=bool)
+        in_sel[sel] = True
+        keep = ~(in_sel[self.pi] | in_sel[self.pj])
+        i, j, d = collision.build_pairs(x, f, sel, movable, self.pair_radius)
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        key = lo * np.int64(len(f)) + hi
+        _, first = np.unique(key, return_index=True)
+        self.pi = np.concatenate([self.pi[keep], lo[first]])
+        self.pj = np.concatenate([self.pj[keep], hi[first]])
+        self.pdist = np.concatenate([self.pdist[keep], d[first]])
+        self.pacc = np.concatenate([self.pacc[keep], np.zeros(len(first))])
+        self.travel[sel] = 0.0
+        self.built[sel] = True
+
+    def update_mobility(self, state: FoilState, strength: float):
+        if not self.mobility_dirty:
+            return self.mobility
+        nv = len(state.vertices)
+        hop = np.full(nv, np.inf)
+        reached = state.fixed.copy()
+        hop[reached] = 0
+        if reached.any():
+            for h in range(1, 25):
+                new = (self.A @ reached.astype(np.float64) > 0) & ~reached
+                if not new.any():
+                    break
+                hop[new] = h
+                reached |= new
+        with np.errstate(over="ignore", invalid="ignore"):
+            mob = np.where(np.isfinite(hop), 1.0 - np.exp(-strength * hop), 1.0)
+        mob[state.fixed] = 0.0
+        self.mobility = mob
+        self.mobility_dirty = False
+        return mob
+
+
+def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra: dict) -> dict:
+    f = state.faces
+    a, b, c = y[f[:, 0]], y[f[:, 1]], y[f[:, 2]]
+    cr = np.cross(b - a, c - a)
+    vol = float(np.einsum("ij,ij->", a, cr) / 6.0)
+    area = float(0.5 * np.sqrt(np.einsum("ij,ij->i", cr, cr)).sum())
+    e = work.edges
+    length = np.sqrt(((y[e[:, 1]] - y[e[:, 0]]) ** 2).sum(axis=1))
+    nn = np.full(len(y), np.inf)
+    np.minimum.at(nn, e[:, 0], length)
+    np.minimum.at(nn, e[:, 1], length)
+    s = {
+        "volume": vol,
+        "area": area,
+        "mean_nn_distance": float(nn.mean()),
+        "max_displacement": float(max_disp),
+        "n_fixed": int(state.fixed.sum()),
+        "n_vertices": len(y),
+        "n_faces": len(f),
+        "ramp": float(state.ramp),
+    }
+    s.update(extra)
+    return s
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilState:
+    """Steps 1 and 2: normalise, take the convex hull (outward, hull vertices fixed on their
+    cloud points), refine it. Raises FoilError for clouds that cannot be wrapped."""
+    params = FoilParams() if params is None else params
+    _check_params(params)
+    p, q, centre, half = _normalised_cloud(points)
+    x, faces, pid, flat = mesh.initial_hull(q, inflate=2.0 * params.snapping_tolerance)
+    is_hull = pid >= 0
+    nh = len(x)
+    x, faces = mesh.refine_hull(
+        x, faces, params.subdivision_level, params.target_edge_length, params.refinement_factor, is_hull
+    )
+    pid = np.concatenate([pid, np.full(len(x) - nh, -1, dtype=np.int64)])
+    fixed = pid >= 0
+    # Lift the free vertices off the hull by a hair, radially from an interior point: the hull
+    # stays star-shaped (so embedded) and encloses more, and points lying on hull facets (grids,
+    # coplanar clouds) get a positive clearance instead of blocking their faces forever.
+    centre_in = x[:nh].mean(axis=0)
+    r = x - centre_in
+    rn = np.linalg.norm(r, axis=1)
+    push = 0.25 * params.snapping_tolerance
+    x = x + np.where(fixed, 0.0, push)[:, None] * r / np.maximum(rn, 1e-300)[:, None]
+    edges, _ = mesh.edge_topology(faces, len(x))
+    rest = np.linalg.norm(x[edges[:, 1]] - x[edges[:, 0]], axis=1)
+    free = np.flatnonzero(~fixed)
+    if test_vertices is None:
+        nt = min(params.test_vertex_count, len(free))
+        test_vertices = free[np.linspace(0, len(free) - 1, nt).round().astype(np.int64)] if nt else []
+    state = FoilState(
+        vertices=x,
+        faces=faces.astype(np.int64),
+        fixed=fixed,
+        point_id=pid,
+        rest=rest,
+        iteration=0,
+        ramp=0.0,
+        centre=centre,
+        half=half,
+        n_points=len(p),
+        flat=flat,
+        test_vertices=np.asarray(test_vertices, dtype=np.int64),
+    )
+    if flat:
+        state.warnings.append("The cloud is flat or nearly flat: it is wrapped as a thin closed slab")
+    return state
+
+
+def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
+    cache = state._cache
+    if isinstance(cache, _Work) and cache.points_ref is points and len(cache.edges) == len(state.rest):
+        cache.cap = BUDGET_CAP_STEPS * params.m_tol
+        cache.pair_radius = PAIR_RADIUS_STEPS * params.m_tol
+        return cache
+    p, q, _, _ = _normalised_cloud(points, state)
+    if len(p) != state.n_points:
+        raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
+    work = _Work(state, q, params)
+    work.points_ref = points
+    state._cache = work
+    return work
+
+
+def initial_stats(state: FoilState, points, params: FoilParams | None = None) -> dict:
+    params = FoilParams() if params is None else params
+    work = _work_for(state, points, params)
+    nt = len(state.test_vertices)
+    z = np.zeros((nt, 3))
+    return _stats(
+        state,
+        work,
+        state.to_cloud(),
+        0.0,
+        {"test_pressure": z, "test_elastic": z, "test_total": z, "test_displacement": z, "dt": 0.0, "omega_max": 0.0},
+    )
+
+
+def step(
+    state: FoilState,
+    points,
+    params: FoilParams | None = None,
+    n: int | None = None,
+    on_iteration: Callable | None = None,
+    history: list | None = None,
+) -> FoilState:
+    """Steps 3 and 4 for up to n iterations (default: until convergence or the iteration limit).
+
+    on_iteration(k, vertices_in_cloud_coords, stats) is called after each iteration; returning
+    False stops the run cleanly. Each iteration's stats dict is appended to history if given.
+    The state is updated in place and returned; ``state.converged`` tells whether it converged.
+    """
+    params = FoilParams() if params is None else params
+    _check_params(params)
+    work = _work_for(state, points, params)
+    limit = params.deformation_max_iterations
+    todo = limit - state.iteration if n is None else min(n, limit - state.iteration)
+    state._stopped = False
+    for _ in range(max(todo, 0)):
+        if state.converged:
+            break
+        stats = _iterate(state, work, params)
+        if history is not None:
+            history.append(stats)
+        if on_iteration is not None:
+            if on_iteration(state.iteration, state.to_cloud(), stats) is False:
+                state._stopped = True
+                break
+    return state
+
+
+def _warn(state: FoilState, msg: str):
+    if msg not in state.warnings:
+        state.warnings.append(msg)
+
+
+def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
+    x = state.vertices
+    f = state.faces
+    nv = len(x)
+    free = ~state.fixed
+    k = state.iteration + 1
+    inc = params.pressure_increment
+    state.ramp = 1.0 if inc <= 0 else min(1.0, k * inc)
+    p = (params.pr_in - params.pr_out) * params.pressure_scaling_factor * state.ramp
+
+    # ---- forces (Step 3)
+    cross, farea, unit_old = forces.face_geometry(x, f)
+    varea = forces.vertex_areas(farea, work.T)
+    f_el, kappa = forces.elastic_forces(
+        x, work.edges, state.rest, work.S, params.stiffness, params.max_strain, params.strain_factor
+    )
+    local = None
+    if params.pressure_mode == "LOCAL_COM":
+        if work.local_centres is None or len(work.local_centres) != nv or work.local_age >= 5:
+            kk = min(16, len(work.q))
+            _, idx = work.tree.query(x, k=kk)
+            work.local_centres = work.q[idx.reshape(nv, kk)].mean(axis=1)
+            work.local_age = 0
+        work.local_age += 1
+        local = work.local_centres
+    f_pr = forces.pressure_forces(x, f, work.T, p, params.pressure_mode, work.com, local, cross, varea)
+    # Per-vertex damping c_i: the vertex's share of the foil's area (a membrane damped per unit
+    # area), so the pressure-driven speed does not depend on the mesh resolution.
+    c = np.maximum(varea, 0.05 * varea.mean())
+    rates = forces.gershgorin_rates(kappa, work.edges, nv, c)
+    rates_free = rates[free]
+    omega_max = float(rates_free.max()) if rates_free.size else 0.0
+    dt = params.dt
+    dt_el = np.minimum(dt, 1.8 / np.maximum(rates, 1e-300))
+    if omega_max > 0 and dt >= 2.0 / omega_max:
+        _warn(state, "dt exceeds the CFL bound 2/ω_max for some vertices; their elastic step was clamped")
+    mob = work.update_mobility(state, params.distance_factor_strength)
+    vel_p = f_pr / c[:, None]
+    vel_e = f_el / c[:, None]
+    if params.adaptive_time_step:
+        speed = np.sqrt(np.einsum("ij,ij->i", vel_p + vel_e, vel_p + vel_e))[free]
+        top = float(speed.max()) if speed.size else 0.0
+        if top > 0:
+            dt = float(np.clip(params.m_tol / top, 0.25 * params.dt, 4.0 * params.dt))
+            dt_el = np.minimum(dt, dt_el)
+    d = params.damping_factor * (dt * vel_p + dt_el[:, None] * vel_e) * mob[:, None]
+    d[~free] = 0.0
+    # ---- smoothing (Step 4), folded into the proposed move
+    if params.smoothing_iterations > 0 and params.smoothing_tol > 0:
+        y = x + d
+        for _ in range(params.smoothing_iterations):
+            y = forces.laplacian_step(y, work.A, work.degree, params.smoothing_tol, free)
+        d = y - x
+    # ---- per-iteration cap m_tol
+    s = np.sqrt(np.einsum("ij,ij->i", d, d))
+    over = s > params.m_tol
+    d[over] *= (params.m_tol / s[over])[:, None]
+    s = np.minimum(s, params.m_tol)
+
+    # ---- guard 1 (points): clamp each vertex to the point budgets of its faces
+    work.age += 1
+    allowed = work.vmin(work.r_point)
+    want = (s > allowed) & free
+    if want.any():
+        need = s[work.vf_vertex]
+        cand = want[work.vf_vertex] & (work.r_point[work.vf] < need)
+        fsel = work.vf[cand]
+        spent = work.c_point - work.r_point
+        useful = (spent[fsel] > 0.1 * work.c_point[fsel]) | (work.age[fsel] >= 5)
+        fsel = np.unique(fsel[useful])
+        work.refresh_points(state, fsel)
+        allowed = work.vmin(work.r_point)
+    _clamp(d, s, 0.999 * allowed)
+
+    # ---- quality: no face turns over or collapses in one step (halve, then hold)
+    moved = np.flatnonzero((d != 0).any(axis=1))
+    for attempt in range(5):
+        if len(moved) == 0:
+            break
+        fm = np.unique(work.vf[_incident_slots(work, moved)])
+        _, a_new, u_new = forces.face_geometry(x + d, f[fm])
+        bad = (np.einsum("ij,ij->i", u_new, unit_old[fm]) < MAX_TURN_COS) | (a_new < MIN_FACE_AREA)
+        if not bad.any():
+            break
+        vb = np.unique(f[fm[bad]].ravel())
+        d[vb] *= 0.0 if attempt == 4 else 0.5
+        moved = vb
+
+    # ---- guard 2 (faces): relative motion of listed pairs below their gap; list rows rebuilt
+    # before a face travels half the list radius (so unlisted pairs stay apart)
+    movable = ~state.fixed[f].all(axis=1)
+    m_f = _face_motion(d, f)[0]
+    stale = movable & (~work.built | (work.travel + m_f >= 0.5 * work.pair_radius))
+    work.rebuild_pairs(state, np.flatnonzero(stale), movable)
+    rel = _guard_pairs(state, work, d)
+    disp = np.sqrt(np.einsum("ij,ij->i", d, d))
+    x += d
+    spend = disp[f].max(axis=1)
+    work.r_point -= spend
+    np.maximum(work.r_point, 0.0, out=work.r_point)
+    work.pacc += rel
+    work.travel += spend
+
+    # ---- adaptive snapping (Step 4)
+    snap_disp = np.zeros(nv)
+    if params.apply_snapping:
+        snap_disp = _snap(state, work, params, unit_old)
+    total = np.maximum(disp, snap_disp)
+    max_disp = float(total.max()) if nv else 0.0
+    state.iteration = k
+    if state.ramp >= 1.0 and max_disp < params.deformation_tolerance:
+        state.converged = True
+    tv = state.test_vertices
+    extra = {
+        "test_pressure": f_pr[tv].copy(),
+        "test_elastic": f_el[tv].copy(),
+        "test_total": (f_pr + f_el)[tv].copy(),
+        "test_displacement": (d[tv] * state.half).copy(),
+        "dt": dt,
+        "omega_max": omega_max,
+    }
+    return _stats(state, work, state.to_cloud(), max_disp, extra)
+
+
+def _clamp(d, s, lim):
+    """Scale rows of d (lengths s) down to at most lim, in place."""
+    big = s > lim
+    if big.any():
+        d[big] *= (lim[big] / np.maximum(s[big], 1e-300))[:, None]
+
+
+def _face_motion(d, f):
+    """Per face: max vertex displacement m, mean displacement, and spread max |d_i - mean|."""
+    df = d[f]  # F×3×3
+    n = np.sqrt(np.einsum("fkj,fkj->fk", df, df))
+    mean = df.mean(axis=1)
+    dev = df - mean[:, None]
+    spread = np.sqrt(np.einsum("fkj,fkj->fk", dev, dev)).max(axis=1)
+    return n.max(axis=1), mean, spread
+
+
+def _pair_motion(d, f, pi, pj):
+    """Upper bound of max |d_a - d_b| over a in face pi, b in face pj (per pair)."""
+    m, mean, spread = _face_motion(d, f)
+    dm = mean[pi] - mean[pj]
+    rel = spread[pi] + spread[pj] + np.sqrt(np.einsum("ij,ij->i", dm, dm))
+    return np.minimum(rel, m[pi] + m[pj])
+
+
+def _guard_pairs(state: FoilState, work: _Work, d: np.ndarray) -> np.ndarray:
+    """Clamp d so every listed pair's accumulated relative motion stays below its gap.
+    Returns the relative motion per pair of the final d."""
+    f = state.faces
+    if len(work.pi) == 0:
+        return np.zeros(0)
+    rel = _pair_motion(d, f, work.pi, work.pj)
+    viol = work.pacc + rel >= 0.999 * work.pdist
+    if viol.any():  # first, a fresh distance may show there is room after all
+        k = np.flatnonzero(viol)
+        work.pdist[k] = collision.pair_gaps(state.vertices, f, work.pi[k], work.pj[k])
+        work.pacc[k] = 0.0
+        viol = work.pacc + rel >= 0.999 * work.pdist
+    rounds = 0
+    while viol.any():
+        rounds += 1
+        k = np.flatnonzero(viol)
+        room = np.maximum(work.pdist[k] - work.pacc[k], 0.0) * 0.499
+        lim = np.full(len(d), np.inf)
+        if rounds > 6:
+            room[:] = 0.0
+        for side in (work.pi[k], work.pj[k]):
+            for c in range(3):
+                np.minimum.at(lim, f[side, c], room)
+        s = np.sqrt(np.einsum("ij,ij->i", d, d))
+        _clamp(d, s, lim)
+        if rounds > 12:
+            d[:] = 0.0
+        rel = _pair_motion(d, f, work.pi, work.pj)
+        viol = work.pacc + rel >= 0.999 * work.pdist
+        if rounds > 12:
+            break
+    return rel
+
+
+def _incident_slots(work: _Work, verts: np.ndarray) -> np.ndarray:
+    """Positions in work.vf of the faces around the given vertices (vectorized CSR gather)."""
+    starts = work.vf_ptr[verts]
+    counts = work.vf_ptr[verts + 1] - starts
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    offs = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return np.arange(total) + offs
+
+
+def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarray) -> np.ndarray:
+    """Snap free vertices onto unclaimed cloud points within the snapping tolerance, only where
+    the straight path is safe. Returns the snap displacement per vertex."""
+    x, f = state.vertices, state.faces
+    nv = len(x)
+    tol = params.snapping_tolerance
+    out = np.zeros(nv)
+    n = len(work.q)
+    for _ in range(params.max_nn_snapping_iterations):
+        free = ~state.fixed
+        # A vertex whose face keeps a point budget >= tol has no foreign point within tol.
+        near = work.vmax(work.r_point) < tol
+        cand = np.flatnonzero(free & near)
+        if len(cand) == 0:
+            break
+        kq = min(4, n)
+        dq, jq = work.tree.query(x[cand], k=kq, distance_upper_bound=tol)
+        dq, jq = dq.reshape(len(cand), kq), jq.reshape(len(cand), kq)
+        ok = jq < n
+        ok[ok] &= ~work.claimed[jq[ok]]
+        has = ok.any(axis=1)
+        if not has.any():
+            break
+        col = np.argmax(ok, axis=1)
+        r = np.arange(len(cand))
+        v, pt, dist = cand[has], jq[r, col][has], dq[r, col][has]
+        # one vertex per point (the closest)
+        order = np.lexsort((dist, pt))
+        v, pt, dist = v[order], pt[order], dist[order]
+        first = np.concatenate([[True], pt[1:] != pt[:-1]])
+        v, pt, dist = v[first], pt[first], dist[first]
+        # one snapping vertex per face (the closest): accepted iff it wins all its faces
+        key = np.full(nv, np.inf)
+        key[v] = dist + 1e-15 * v  # deterministic tie-break
+        corner = np.argmin(key[f], axis=1)
+        winner = f[np.arange(len(f)), corner]
+        has_win = np.isfinite(key[winner])
+        wins = np.bincount(winner[has_win], minlength=nv)
+        deg = np.diff(work.vf_ptr)
+        acc = wins[v] == deg[v]
+        v, pt, dist = v[acc], pt[acc], dist[acc]
+        if len(v) == 0:
+            break
+        # path safety: every incident face must keep a clearance above the snap distance,
+        # ignoring the target point, and the face-pair guard must cover the move
+        slots = _incident_slots(work, v)
+        fi = work.vf[slots]
+        counts = work.vf_ptr[v + 1] - work.vf_ptr[v]
+        owner = np.repeat(np.arange(len(v)), counts)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        movable = ~state.fixed[f].all(axis=1)
+        stale = np.zeros(len(f), dtype=bool)
+        stale[fi[work.travel[fi] + dist[owner] >= 0.5 * work.pair_radius]] = True
+        if stale.any():
+            work.rebuild_pairs(state, np.flatnonzero(stale & movable), movable)
+        xn = x.copy()
+        xn[v] = work.q[pt]
+        tri_old = x[f[fi]]
+        cp = collision.point_clearance(tri_old, state.point_id[f[fi]], work.tree, work.q, work.cap, extra=pt[owner])
+        _, a_new, u_new = forces.face_geometry(xn, f[fi])
+        good = (
+            (cp > dist[owner] * 1.001)
+            & (work.travel[fi] + dist[owner] < 0.5 * work.pair_radius)
+            & (a_new > MIN_FACE_AREA)
+            & (np.einsum("ij,ij->i", u_new, unit_ref[fi]) > MAX_TURN_COS)
+        )
+        okv = np.ones(len(v), dtype=bool)
+        np.logical_and.at(okv, owner, good)
+        # listed face pairs: the snap moves of both faces must fit in the pair's gap
+        if len(work.pi) and okv.any():
+            ms = np.zeros(len(f))
+            ms[fi] = np.where(okv[owner], dist[owner], 0.0)
+            bad = work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist
+            if bad.any():  # a fresh distance may show there is room after all
+                kb = np.flatnonzero(bad)
+                work.pdist[kb] = collision.pair_gaps(x, f, work.pi[kb], work.pj[kb])
+                work.pacc[kb] = 0.0
+                bad = work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist
+            if bad.any():
+                bf = np.zeros(len(f), dtype=bool)
+                bf[work.pi[bad]] = True
+                bf[work.pj[bad]] = True
+                okv &= ~np.logical_or.reduceat(bf[fi], starts)
+        if not okv.any():
+            break
+        sel = okv[owner]
+        fs, dd = fi[sel], dist[owner[sel]]
+        v, pt, dist = v[okv], pt[okv], dist[okv]
+        x[v] = work.q[pt]
+        state.fixed[v] = True
+        state.point_id[v] = pt
+        work.claimed[pt] = True
+        work.r_point[fs] = work.c_point[fs] = np.maximum(cp[sel] - dd, 0.0)
+        ms = np.zeros(len(f))
+        ms[fs] = dd
+        work.travel += ms
+        if len(work.pi):
+            work.pacc += ms[work.pi] + ms[work.pj]
+        out[v] = np.maximum(out[v], dist)
+        work.mobility_dirty = True
+    return out
+
+
+def wrap(
+    points,
+    params: FoilParams | None = None,
+    on_iteration: Callable | None = None,
+    test_vertices=None,
+) -> FoilResult:
+    """Wrap a point cloud with the flexible foil (Steps 1–4; Step 5 is ``geometry.validate_surface``).
+
+    on_iteration(k, vertices, stats) is called for k = 0 (the refined hull) and after every
+    iteration, vertices in the cloud's coordinates; returning False stops the run cleanly.
+    """
+    params = FoilParams() if params is None else params
+    state = start(points, params, test_vertices=test_vertices)
+    hist = [initial_stats(state, points, params)]
+    stopped = False
+    if on_iteration is not None and on_iteration(0, state.to_cloud(), hist[0]) is False:
+        stopped = True
+    if not stopped:
+        step(state, points, params, on_iteration=on_iteration, history=hist)
+        stopped = bool(getattr(state, "_stopped", False))
+    return FoilResult(
+        vertices=state.to_cloud(),
+        faces=state.faces.copy(),
+        iterations=state.iteration,
+        history=_stack_history(hist),
+        warnings=list(state.warnings),
+        state=state,
+        converged=state.converged,
+        stopped=stopped,
+    )
+
+
+def _stack_history(hist: list) -> dict:
+    if not hist:
+        return {}
+    out = {}
+    for key in hist[0]:
+        vals = [h[key] for h in hist]
+        out[key] = np.stack(vals) if isinstance(vals[0], np.ndarray) else np.asarray(vals)
+    return out
+
+
+__all__ = ["FoilError", "FoilResult", "FoilState", "initial_stats", "start", "step", "wrap"]
