@@ -9,7 +9,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .closest import point_triangle_distance  # also importable from here (foil.collision does)
-from .mesh import _faces, edges_of, face_centroids
+from .mesh import _faces, edges_of, face_areas, face_centroids, face_edge_indices
 from .tree import FaceTree
 
 
@@ -123,11 +123,24 @@ def surface_samples(vertices, faces) -> np.ndarray:
 
 def surface_to_cloud_distance(vertices, faces, points) -> dict:
     """One-sided distance from the surface to the cloud, sampled at the surface's vertices,
-    face centroids and edge midpoints: ``{"mean": …, "max": …}``. Zero when the surface lies on
-    the points; large where the surface spans empty space."""
+    face centroids and edge midpoints. Returns ``{"mean": …, "max": …, "area_mean": …}``: the
+    plain mean and the maximum over the samples, and the area-weighted mean (each face
+    contributes the mean over its own seven samples, weighted by its area). Zero when the
+    surface lies on the points; large where the surface spans empty space."""
+    v = np.asarray(vertices, dtype=float)
+    f = _faces(faces)
     points = np.asarray(points, dtype=float).reshape(-1, 3)
-    s = surface_samples(vertices, faces)
-    if len(points) == 0 or len(s) == 0:
-        return {"mean": float("inf"), "max": float("inf")}
-    d, _ = cKDTree(points).query(s)
-    return {"mean": float(d.mean()), "max": float(d.max())}
+    if len(points) == 0 or len(f) == 0:
+        return {"mean": float("inf"), "max": float("inf"), "area_mean": float("inf")}
+    edges, fe = face_edge_indices(f)
+    used = np.unique(f)
+    tree = cKDTree(points)
+    dv = np.zeros(len(v))
+    dv[used] = tree.query(v[used])[0]
+    dc = tree.query(face_centroids(v, f))[0]
+    de = tree.query(0.5 * (v[edges[:, 0]] + v[edges[:, 1]]))[0]
+    samples = np.concatenate([dv[used], dc, de])
+    per_face = (dv[f].sum(axis=1) + de[fe].sum(axis=1) + dc) / 7.0
+    w = face_areas(v, f)
+    area_mean = float((per_face * w).sum() / w.sum()) if w.sum() > 0 else float(per_face.mean())
+    return {"mean": float(samples.mean()), "max": float(samples.max()), "area_mean": area_mean}

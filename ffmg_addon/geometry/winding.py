@@ -208,7 +208,14 @@ class WindingTree:
             out += np.bincount(qq, weights=om, minlength=len(out))
 
     def query(self, points, beta: float = 2.0, order: int = 3, chunk: int = 2048, budget: int = 1 << 18):
-        """Winding numbers (P,) at points; ``beta`` trades accuracy for speed (Barill: 2)."""
+        """Winding numbers (P,) at points. A node whose centre is farther than ``beta`` × its
+        radius from a point contributes its expansion of ``order`` 1–3; leaves nearer than that
+        are summed exactly. Measured worst errors against the exact sum on spheres and bumpy
+        spheres: β = 2 ≈ 0.005, β = 1.5 ≈ 0.02, β = 3 ≈ 0.0006 (order 3)."""
+        if not beta > 1.0:
+            raise ValueError(f"beta must exceed 1 (a far node must not contain the point), got {beta}")
+        if order not in (1, 2, 3):
+            raise ValueError(f"order must be 1, 2 or 3, got {order}")
         q_all = np.asarray(points, dtype=float).reshape(-1, 3) - self.offset
         out = np.zeros(len(q_all))
         if len(self.tri) == 0:

@@ -501,6 +501,14 @@ def test_surface_to_cloud_distance():
     # A cloud of just the centre: every sample is about one radius away.
     far = surface_to_cloud_distance(v, f, np.zeros((1, 3)))
     assert far["mean"] == pytest.approx(1.0, abs=0.01) and far["max"] == pytest.approx(1.0, abs=1e-9)
+    assert far["area_mean"] == pytest.approx(1.0, abs=0.01)
+    # Area weighting: a cloud covering the cube's bottom side only. The top is 1 away, each
+    # side on average ½, the bottom 0: the area-weighted mean is (0 + 4·½ + 1)/6 = ½.
+    cv, cf = cube()
+    bottom = np.stack(np.meshgrid(np.linspace(0, 1, 41), np.linspace(0, 1, 41), [0.0]), -1).reshape(-1, 3)
+    d = surface_to_cloud_distance(cv, cf, bottom)
+    assert d["max"] == pytest.approx(1.0, abs=1e-3)
+    assert d["area_mean"] == pytest.approx(0.5, abs=0.05)
 
 
 # ---------------------------------------------------------------------------------------
