@@ -19,6 +19,8 @@ from .distance import (
     surface_to_cloud_distance,
 )
 from .intersect import (
+    adjacent_face_pairs,
+    adjacent_intersections,
     brute_force_intersections,
     candidate_pairs,
     intersecting_pairs_between,
@@ -50,6 +52,8 @@ __all__ = [
     "FaceIndex",
     "FaceTree",
     "balanced_face_order",
+    "adjacent_face_pairs",
+    "adjacent_intersections",
     "angle_defects",
     "corner_angles",
     "mean_curvature_normal",

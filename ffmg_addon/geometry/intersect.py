@@ -246,6 +246,80 @@ def intersecting_pairs_between(vertices, faces, face_subset, eps: float = 1e-12,
     return _filter_and_test(index, np.concatenate(ii), np.concatenate(jj), eps)
 
 
+def adjacent_face_pairs(faces) -> np.ndarray:
+    """All pairs (K×2, i < j, sorted, unique) of distinct faces sharing at least one vertex."""
+    f = _faces(faces)
+    if len(f) < 2:
+        return np.zeros((0, 2), np.int64)
+    vert = f.reshape(-1)
+    face = np.repeat(np.arange(len(f)), 3)
+    order = np.argsort(vert, kind="stable")
+    vert, face = vert[order], face[order]
+    ii, jj = [], []
+    k = 1
+    while k < len(vert):  # offsets up to the largest vertex degree
+        same = vert[k:] == vert[:-k]
+        if not same.any():
+            break
+        ii.append(face[:-k][same])
+        jj.append(face[k:][same])
+        k += 1
+    if not ii:
+        return np.zeros((0, 2), np.int64)
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    m = i != j
+    key = np.unique(i[m] * np.int64(len(f)) + j[m])
+    return np.stack([key // len(f), key % len(f)], axis=1)
+
+
+def adjacent_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
+    """Pairs of faces that share vertices (K×2, i < j) and still meet somewhere else: folds.
+
+    Faces sharing one vertex s meet beyond s exactly when the edge of one opposite s meets the
+    other face (the common part is a segment or a region from s, bounded by an opposite edge).
+    Faces sharing an edge meet beyond it when they are coplanar and on the same side of it
+    (folded flat onto each other). Faces with the same three vertices always count.
+    ``self_intersections`` leaves all of these out, as ``BVHTree.overlap`` counts do.
+    """
+    v = np.asarray(vertices, dtype=float)
+    f = _faces(faces)
+    pairs = adjacent_face_pairs(f)
+    if len(pairs) == 0:
+        return pairs
+    fa, fb = f[pairs[:, 0]], f[pairs[:, 1]]
+    eq = fa[:, :, None] == fb[:, None, :]  # K×3×3
+    shared = eq.any(axis=2).sum(axis=1)
+    hit = shared >= 3
+    # One shared vertex: rotate each face so the shared vertex comes first.
+    one = np.flatnonzero(shared == 1)
+    if len(one):
+        ka = np.argmax(eq[one].any(axis=2), axis=1)
+        kb = np.argmax(eq[one].any(axis=1), axis=1)
+        r = np.arange(3)
+        A = v[np.take_along_axis(fa[one], (ka[:, None] + r) % 3, axis=1)]
+        B = v[np.take_along_axis(fb[one], (kb[:, None] + r) % 3, axis=1)]
+        hit[one] = segments_triangles_intersect(A[:, 1], A[:, 2], B, eps) | segments_triangles_intersect(
+            B[:, 1], B[:, 2], A, eps
+        )
+    two = np.flatnonzero(shared == 2)
+    if len(two):
+        ka = np.argmax(~eq[two].any(axis=2), axis=1)  # A's vertex not in B
+        kb = np.argmax(~eq[two].any(axis=1), axis=1)
+        r = np.arange(3)
+        A = v[np.take_along_axis(fa[two], (ka[:, None] + r) % 3, axis=1)]  # (a, s1, s2)
+        a = A[:, 0]
+        b = v[fb[two, kb]]
+        s1, s2 = A[:, 1], A[:, 2]
+        L = np.maximum.reduce([np.abs(x - s1).max(axis=1) for x in (a, b, s2)])
+        L = np.where(L > 0, L, 1.0)
+        e = s2 - s1
+        na, nb = np.cross(e, a - s1), np.cross(e, b - s1)
+        coplanar = np.abs(np.einsum("ni,ni->n", na, b - s1)) <= eps * L**3
+        hit[two] = coplanar & (np.einsum("ni,ni->n", na, nb) > 0)
+    return pairs[hit]
+
+
 def brute_force_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
     """Reference for tests: every pair of faces sharing no vertex, tested exactly (O(F²))."""
     f = _faces(faces)

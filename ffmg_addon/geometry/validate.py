@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .distance import FaceIndex, points_near_surface, surface_to_cloud_distance
-from .intersect import self_intersections
+from .intersect import adjacent_intersections, self_intersections
 from .mesh import _faces, area, is_closed_manifold, is_consistently_oriented, volume
 from .winding import winding_number
 
@@ -47,7 +47,8 @@ def validate_surface(vertices, faces, points, on_surface_tol: float | None = Non
 
     ``enclosed_fraction``, ``n_outside``, ``outside`` (indices of points not enclosed),
     ``closed_manifold``, ``oriented``, ``self_intersections`` (count of intersecting face
-    pairs sharing no vertex), ``volume`` (signed), ``area``; with ``distances`` also
+    pairs sharing no vertex), ``folds`` (pairs sharing vertices that meet elsewhere too, see
+    ``adjacent_intersections``), ``volume`` (signed), ``area``; with ``distances`` also
     ``surface_to_cloud_mean`` and ``surface_to_cloud_max``.
     """
     v = np.asarray(vertices, dtype=float)
@@ -63,6 +64,7 @@ def validate_surface(vertices, faces, points, on_surface_tol: float | None = Non
         "closed_manifold": bool(is_closed_manifold(f)),
         "oriented": bool(is_consistently_oriented(f)),
         "self_intersections": int(len(self_intersections(v, f, index=index))) if len(f) else 0,
+        "folds": int(len(adjacent_intersections(v, f))),
         "volume": volume(v, f),
         "area": area(v, f),
     }

@@ -12,6 +12,7 @@ from scipy.spatial import ConvexHull
 from ffmg_addon.geometry import (
     FaceTree,
     WindingTree,
+    adjacent_intersections,
     angle_defects,
     area,
     brute_force_intersections,
@@ -644,3 +645,42 @@ def test_fast_winding_number_on_an_open_mesh():
     exact = winding_number_brute(v, f, p)
     assert 0.05 < np.abs(exact - np.round(exact)).mean()  # genuinely fractional values
     np.testing.assert_allclose(WindingTree.build(v, f).query(p), exact, atol=1e-2)
+
+
+ADJACENT_CASES = {
+    # B against T0 = (s=(0,0,0), (1,0,0), (0,1,0)): B's first corner is the shared vertex s.
+    "vertex_crossing": ([[0, 0, 0], [0.5, 0.2, -0.5], [0.2, 0.5, 0.5]], True),
+    "vertex_apart": ([[0, 0, 0], [-1, 0, 1], [0, -1, 1]], False),
+    "vertex_coplanar_overlap": ([[0, 0, 0], [1, 1, 0], [-1, 1, 0]], True),
+    "vertex_coplanar_apart": ([[0, 0, 0], [-1, 0, 0], [0, -1, 0]], False),
+    "edge_folded_flat": ([[0, 0, 0], [1, 0, 0], [0.5, 0.5, 0]], True),
+    "edge_flat_unfolded": ([[0, 0, 0], [1, 0, 0], [0.5, -0.5, 0]], False),
+    "edge_bent": ([[0, 0, 0], [1, 0, 0], [0.5, 0.5, 0.3]], False),
+    "duplicate": ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], True),
+}
+
+
+@pytest.mark.parametrize("name", list(ADJACENT_CASES))
+def test_adjacent_intersections_hand_made(name):
+    B, expected = ADJACENT_CASES[name]
+    B = np.array(B, float)
+    v = np.concatenate([T0, B])
+    # Merge B's corners with T0's where they coincide, so the faces share those vertices.
+    same = np.all(np.abs(B[:, None, :] - T0[None]) < 1e-15, axis=2)
+    fb = np.where(same.any(axis=1), np.argmax(same, axis=1), 3 + np.arange(3))
+    f = np.array([[0, 1, 2], fb])
+    assert (len(adjacent_intersections(v, f)) == 1) == expected
+    assert len(self_intersections(v, f)) == 0  # they share a vertex: never a self-intersection
+
+
+def test_folds_on_a_sphere():
+    v, f = icosphere(3)
+    assert len(adjacent_intersections(v, f)) == 0
+    top = np.argmax(v[:, 2])
+    ring = np.unique(f[np.any(f == top, axis=1)])
+    ring = ring[ring != top]
+    v2 = v.copy()
+    v2[top] = v[ring[0]] + 1.5 * (v[ring[0]] - v[top])  # dragged sideways past its ring
+    assert len(adjacent_intersections(v2, f)) > 0
+    assert validate_surface(v2, f, v)["folds"] > 0
+    assert validate_surface(v, f, v)["folds"] == 0
