@@ -2,11 +2,16 @@
 pass (enclosure by winding numbers, closed oriented 2-manifold, no self-intersection), and
 the measures a wrap reports (volume, area, distances, curvature).
 
-Modules: ``mesh`` (topology, normals, volume, area), ``winding`` (exact and fast generalized
-winding numbers), ``closest`` (closest points on segments and triangles), ``tree`` (a balanced face tree and
-closest points on a mesh), ``distance`` (point–mesh distances and surface samples), ``intersect``
-(triangle–triangle tests and self-intersections), ``curvature`` (discrete mean and Gaussian
-curvature), ``validate`` (enclosure and the whole Step 5 in one call).
+Modules, one job each:
+
+* ``mesh``: topology (edges, manifold and orientation checks), normals, volume, area;
+* ``winding``: generalized winding numbers, exact and fast (Barill et al. 2018);
+* ``closest``: closest points on segments and triangles;
+* ``tree``: a balanced face tree and closest points on a mesh;
+* ``distance``: points near a surface, surface-to-cloud distance;
+* ``intersect``: triangle–triangle and segment–triangle tests, self-intersections, folds;
+* ``curvature``: discrete mean and Gaussian curvature;
+* ``validate``: enclosure, and the paper's Step 5 in one call.
 """
 
 from .closest import point_segment_distance, point_triangle_distance
