@@ -29,6 +29,7 @@ from ffmg_addon.geometry import (
     mean_gaussian_curvature,
     mixed_voronoi_areas,
     point_triangle_distance,
+    points_near_surface,
     segments_triangles_intersect,
     self_intersections,
     surface_to_cloud_distance,
@@ -684,3 +685,13 @@ def test_folds_on_a_sphere():
     assert len(adjacent_intersections(v2, f)) > 0
     assert validate_surface(v2, f, v)["folds"] > 0
     assert validate_surface(v, f, v)["folds"] == 0
+
+
+def test_points_near_surface_matches_closest_distance():
+    rng = np.random.default_rng(10)
+    v, f = icosphere(3)
+    v = v * (1 + 0.4 * (v[:, [2]] > 0.5))  # faces of different sizes
+    p = _radial_points(rng, 2000, 0.9, 1.5)
+    d, _, _ = closest_points_on_mesh(v, f, p)
+    for tol in (1e-3, 0.02, 0.1):
+        np.testing.assert_array_equal(points_near_surface(v, f, p, tol), d <= tol)
