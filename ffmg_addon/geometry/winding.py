@@ -255,8 +255,8 @@ def winding_number(
 ) -> np.ndarray:
     """Generalized winding number (P,) of the mesh at each point.
 
-    ``method``: "fast" (Barill et al. tree), "brute" (exact) or "auto" (brute when P×F is
-    small). ``beta`` is the far-field criterion (distance > β × node radius): larger is more
+    ``method``: "fast" (Barill et al. tree), "brute" (exact) or "auto" (brute for fewer than
+    about 128 faces or 5e4 point–face pairs, where it is faster). ``beta`` is the far-field criterion (distance > β × node radius): larger is more
     accurate and slower; ``order`` (1–3) is the expansion order. A prebuilt ``tree``
     (``WindingTree.build``) can be reused across calls on an unchanged mesh.
     """
@@ -264,7 +264,9 @@ def winding_number(
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(f) == 0:
         return np.zeros(len(points))
-    if method == "brute" or (method == "auto" and tree is None and len(points) * len(f) <= 2_000_000):
+    # Measured crossover: the exact sum wins below about 128 faces or 5e4 point–face pairs.
+    small = len(f) <= 128 or len(points) * len(f) <= 50_000
+    if method == "brute" or (method == "auto" and tree is None and small):
         return winding_number_brute(vertices, f, points)
     if method not in ("auto", "fast"):
         raise ValueError(f"method must be 'auto', 'fast' or 'brute', got {method!r}")
