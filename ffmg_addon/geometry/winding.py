@@ -256,8 +256,9 @@ def winding_number(
     """Generalized winding number (P,) of the mesh at each point.
 
     ``method``: "fast" (Barill et al. tree), "brute" (exact) or "auto" (brute for fewer than
-    about 128 faces or 5e4 point–face pairs, where it is faster). ``beta`` is the far-field criterion (distance > β × node radius): larger is more
-    accurate and slower; ``order`` (1–3) is the expansion order. A prebuilt ``tree``
+    about 128 faces or 5e4 point–face pairs, where it is faster). ``beta`` is the far-field
+    criterion (distance > β × node radius): larger is more accurate and slower; ``order``
+    (1–3) is the expansion order. A prebuilt ``tree``
     (``WindingTree.build``) can be reused across calls on an unchanged mesh.
     """
     f = _faces(faces)
