@@ -53,8 +53,12 @@ class MirrorSurface:
         R, D = self.radius_of_curvature, self.aperture
         if self.shape not in SHAPE_IDS:
             raise MirrorError(f"Unknown mirror shape {self.shape!r}; expected one of {', '.join(SHAPE_IDS)}")
-        for name, v in (("radius of curvature", R), ("aperture", D), ("conic constant", self.conic_constant),
-                        ("length", self.length)):
+        for name, v in (
+            ("radius of curvature", R),
+            ("aperture", D),
+            ("conic constant", self.conic_constant),
+            ("length", self.length),
+        ):
             if not np.isfinite(v):
                 raise MirrorError(f"The {name} must be a finite number, got {v}")
         if R <= 0:
@@ -183,11 +187,26 @@ def _disc_topology(rings: int):
     return u, v, faces, boundary
 
 
-def _fix_orientation(verts, faces, up=np.array([0.0, 0.0, 1.0])):
+def _arc_length_positions(surface: MirrorSurface, half: float, n: int) -> np.ndarray:
+    """n + 1 positions in [0, half] equally spaced in arc length along the meridian.
+
+    Rings equally spaced in r would stretch triangles on a steep (deep) mirror; equal arc
+    length keeps them near-equilateral up to the rim.
+    """
+    r = np.linspace(0.0, half, 4097)
+    slope = surface.gradient(r, np.zeros_like(r))[0]
+    ds = np.sqrt(1.0 + slope**2)
+    s = np.concatenate(([0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * np.diff(r))))
+    out = np.interp(np.linspace(0.0, s[-1], n + 1), s, r)
+    out[-1] = half  # the rim exactly at D/2
+    return out
+
+
+def _fix_orientation(verts, faces, up=(0.0, 0.0, 1.0)):
     """Flip any triangle whose normal points away from ``up`` (front surfaces only)."""
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
     n = np.cross(b - a, c - a)
-    flip = n @ up < 0
+    flip = n @ np.asarray(up) < 0
     faces = faces.copy()
     faces[flip] = faces[flip][:, [0, 2, 1]]
     return faces
@@ -212,7 +231,8 @@ def mirror_mesh(surface: MirrorSurface, resolution: int = 32, thickness: float =
     if surface.shape == "CYLINDRICAL":
         nx = 2 * resolution
         ny = max(1, int(round(nx * surface.trough_length / surface.aperture)))
-        xs = np.linspace(-half, half, nx + 1)
+        pos = _arc_length_positions(surface, half, resolution)
+        xs = np.concatenate([-pos[:0:-1], pos])
         ys = np.linspace(-surface.trough_length / 2, surface.trough_length / 2, ny + 1)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         x, y = X.ravel(), Y.ravel()
@@ -223,7 +243,11 @@ def mirror_mesh(surface: MirrorSurface, resolution: int = 32, thickness: float =
         edge = np.concatenate([idx[:, 0], idx[-1, 1:], idx[-2::-1, -1], idx[0, -2:0:-1]])
     else:
         u, v, faces, edge = _disc_topology(resolution)
-        x, y = u * half, v * half
+        # Map the disc's uniform ring radii to radii equally spaced in arc length.
+        rho = np.hypot(u, v)
+        radius = np.interp(rho, np.linspace(0.0, 1.0, resolution + 1), _arc_length_positions(surface, half, resolution))
+        scale = np.divide(radius, rho, out=np.zeros_like(rho), where=rho > 0)
+        x, y = u * scale, v * scale
 
     z = surface.sag(x, y)
     verts = np.stack([x, y, z], axis=1)
@@ -239,8 +263,11 @@ def mirror_mesh(surface: MirrorSurface, resolution: int = 32, thickness: float =
         e0, e1 = edge, np.roll(edge, -1)
         wall = np.concatenate([np.stack([e0, e0 + n_front, e1 + n_front], 1), np.stack([e0, e1 + n_front, e1], 1)])
         mid = verts[e0] * 0.5 + verts[e1] * 0.5
-        a, b, c = np.concatenate([verts, back])[wall[:, 0]], np.concatenate([verts, back])[wall[:, 1]], \
-            np.concatenate([verts, back])[wall[:, 2]]
+        a, b, c = (
+            np.concatenate([verts, back])[wall[:, 0]],
+            np.concatenate([verts, back])[wall[:, 1]],
+            np.concatenate([verts, back])[wall[:, 2]],
+        )
         outward = np.concatenate([mid, mid])[:, :2]
         nrm = np.cross(b - a, c - a)[:, :2]
         flip = np.einsum("ij,ij->i", nrm, outward) < 0

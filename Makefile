@@ -1,0 +1,57 @@
+# FFMG for Blender — set-up, tests, packaging and the demo.
+#   make demo    the paper's experiment, headless, into out/
+#   make test    lint, core tests, Blender tests from source and from the installed zip
+#   make dist    per-platform extension zips in dist/
+# Both create .venv (Python 3.11 with the bpy module) when it is missing.
+
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PLATFORM_ZIP = $(firstword $(wildcard dist/ffmg-*-linux_x64.zip))
+
+.PHONY: all venv test lint test-core test-blender test-installed dist dist-linux demo bench clean
+
+all: test
+
+$(STAMP): requirements-dev.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements-dev.txt
+	@touch $@
+
+venv: $(STAMP)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+test-core: $(STAMP)
+	$(PY) -m pytest -q tests/core
+
+test-blender: $(STAMP)
+	$(PY) -m pytest -q tests/blender
+
+dist-linux: $(STAMP)
+	$(PY) scripts/build_dist.py --platform linux-x64
+
+# The same Blender tests against the built zip, installed by Blender under a private HOME.
+test-installed: dist-linux
+	@home=$$(mktemp -d) && \
+	HOME=$$home BLENDER_USER_RESOURCES=$$home/blender FFMG_TEST_MODE=installed \
+	FFMG_ZIP=$(abspath $(PLATFORM_ZIP)) $(PY) -m pytest -q -p no:cacheprovider tests/blender; \
+	status=$$?; rm -rf $$home; exit $$status
+
+test: lint test-core test-blender test-installed
+
+dist: $(STAMP)
+	$(PY) scripts/build_dist.py
+
+demo: $(STAMP)
+	$(PY) scripts/demo.py --out out
+
+bench: $(STAMP)
+	$(PY) bench/run.py
+
+clean:
+	rm -rf build dist out .pytest_cache .ruff_cache

@@ -1,0 +1,29 @@
+"""Sidebar: the Rays and focal body sub-panel."""
+
+from __future__ import annotations
+
+import bpy
+
+from .common import FFMGPanel, draw_operator, draw_props
+
+
+class FFMG_PT_rays(FFMGPanel, bpy.types.Panel):
+    bl_label = "Rays and Focal Body"
+    bl_idname = "FFMG_PT_rays"
+    bl_order = 1
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.ffmg
+        draw_props(layout, settings, ("ray_count", "grid_resolution", "min_density"))
+        col = layout.column(align=True)
+        draw_operator(col, "ffmg.cast_rays", icon="LIGHT_SUN")
+        draw_operator(col, "ffmg.add_detector", icon="MESH_PLANE")
+        draw_operator(col, "ffmg.analyze_spot", icon="DOT")
+        draw_operator(col, "ffmg.optimize_focus", icon="VIEWZOOM")
+
+
+_classes = (FFMG_PT_rays,)
+register, unregister = bpy.utils.register_classes_factory(_classes)

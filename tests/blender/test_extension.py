@@ -1,0 +1,137 @@
+"""The extension as Blender sees it: registration, settings, the sidebar, presets."""
+
+import os
+
+import bpy
+import pytest
+
+# The paper's Results section ("Simulation Setup"), written out here on purpose: these are
+# the values the paper states, checked against what Blender exposes.
+PAPER = {
+    "subdivision_level": 3,
+    "pr_in": 0.5,
+    "pr_out": 1.0,
+    "pressure_scaling_factor": 10.0,
+    "pressure_mode": "GLOBAL_COM",
+    "pressure_increment": 0.03,
+    "snapping_tolerance": 0.02,
+    "max_nn_snapping_iterations": 5,
+    "deformation_tolerance": 1e-5,
+    "m_tol": 0.016,
+    "deformation_max_iterations": 200,
+    "dt": 0.03,
+    "smoothing_iterations": 1,
+    "smoothing_tol": 0.02,
+    "damping_factor": 1.0,
+    "apply_snapping": True,
+    "stiffness": 0.01,
+    "strain_factor": 10.0,
+    "max_strain": 0.7,
+    "distance_factor_strength": 1.0,
+}
+
+
+def test_operators_are_registered():
+    assert hasattr(bpy.ops.ffmg, "add_mirror")
+    assert bpy.ops.ffmg.add_mirror.poll()
+
+
+def test_scene_settings_have_the_papers_defaults():
+    settings = bpy.context.scene.ffmg
+    for name, value in PAPER.items():
+        actual = getattr(settings, name)
+        if isinstance(value, float):
+            assert actual == pytest.approx(value, rel=1e-6), name
+        else:
+            assert actual == value, name
+    assert settings.min_density == pytest.approx(0.01)
+    assert settings.ray_count > 0
+    assert settings.grid_resolution > 1
+
+
+def test_every_setting_explains_itself():
+    props = bpy.types.Scene.bl_rna.properties["ffmg"].fixed_type.bl_rna.properties
+    for prop in props:
+        if prop.identifier in ("rna_type", "name"):
+            continue
+        assert len(prop.description) > 20, prop.identifier
+        if prop.type in ("INT", "FLOAT"):
+            assert prop.hard_min <= prop.soft_min <= prop.default <= prop.soft_max <= prop.hard_max, prop.identifier
+
+
+def test_hard_limits_clamp_absurd_values():
+    settings = bpy.context.scene.ffmg
+    settings.snapping_tolerance = -5.0
+    assert settings.snapping_tolerance > 0
+    settings.deformation_max_iterations = -3
+    assert settings.deformation_max_iterations >= 1
+
+
+def test_sidebar_has_the_ffmg_tab_in_the_order_of_the_work():
+    # Only the classes Blender has registered (stale copies from earlier registrations are not).
+    panels = [
+        cls
+        for cls in bpy.types.Panel.__subclasses__()
+        if getattr(cls, "bl_category", "") == "FFMG" and getattr(bpy.types, cls.__name__, None) is cls
+    ]
+    top = sorted((p for p in panels if not getattr(p, "bl_parent_id", "")), key=lambda p: p.bl_order)
+    assert [p.bl_label for p in top] == ["Mirror", "Rays and Focal Body", "Foil", "Render"]
+    assert all(p.bl_space_type == "VIEW_3D" and p.bl_region_type == "UI" for p in panels)
+    children = {p.bl_label for p in panels if getattr(p, "bl_parent_id", "") == "FFMG_PT_foil"}
+    assert {"Pressure", "Snapping", "Convergence", "Elasticity"} <= children
+    for p in top:
+        assert hasattr(bpy.types, p.bl_idname)
+
+
+def test_disable_and_reenable_in_one_session(extension):
+    extension.disable()
+    assert not hasattr(bpy.types.Scene, "ffmg")
+    assert not hasattr(bpy.types, "FFMG_OT_add_mirror")
+    assert not hasattr(bpy.types, "FFMG_PT_mirror")
+    extension.enable()
+    assert hasattr(bpy.types.Scene, "ffmg")
+    assert bpy.ops.ffmg.add_mirror() == {"FINISHED"}
+    extension.disable()
+    extension.enable()
+    assert bpy.context.scene.ffmg.stiffness == pytest.approx(0.01)
+
+
+def _preset_menu():
+    return bpy.types.FFMG_MT_foil_presets
+
+
+def test_paper_preset_is_shipped_and_restores_the_papers_values(extension):
+    presets = extension.module_name + ".panels.presets"
+    import importlib
+
+    mod = importlib.import_module(presets)
+    path = os.path.join(mod.BUNDLED_DIR, mod.PAPER_PRESET + ".py")
+    assert os.path.isfile(path)
+    settings = bpy.context.scene.ffmg
+    settings.stiffness = 0.2
+    settings.pressure_mode = "NORM"
+    settings.subdivision_level = 1
+    assert bpy.ops.script.execute_preset(filepath=path, menu_idname="FFMG_MT_foil_presets") == {"FINISHED"}
+    for name, value in PAPER.items():
+        actual = getattr(settings, name)
+        assert actual == (pytest.approx(value) if isinstance(value, float) else value), name
+
+
+def test_user_can_save_a_foil_preset():
+    settings = bpy.context.scene.ffmg
+    settings.stiffness = 0.123
+    assert bpy.ops.ffmg.add_foil_preset(name="Stiff test foil") == {"FINISHED"}
+    found = []
+    for base in bpy.utils.preset_paths("ffmg/foil"):
+        found += [f for f in os.listdir(base) if f.lower().startswith("stiff")]
+    assert found
+    try:
+        settings.stiffness = 0.01
+        path = os.path.join(bpy.utils.preset_paths("ffmg/foil")[0], found[0])
+        bpy.ops.script.execute_preset(filepath=path, menu_idname="FFMG_MT_foil_presets")
+        assert settings.stiffness == pytest.approx(0.123)
+    finally:
+        for base in bpy.utils.preset_paths("ffmg/foil"):
+            for f in os.listdir(base):
+                if f.lower().startswith("stiff"):
+                    os.remove(os.path.join(base, f))
