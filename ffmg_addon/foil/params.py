@@ -24,38 +24,53 @@ class FoilParams:
         3,
         "Rounds of midpoint subdivision of the convex hull before contraction; each round "
         "multiplies the faces by up to 4. Paper: 3; typical 1 (coarse) to 5 (very fine)",
-        min=0, max=7, soft_max=5,
+        min=0,
+        max=7,
+        soft_max=5,
     )
     target_edge_length: float = param(
         0.0,
         "Target edge length L_min of the refinement (normalised units). 0 subdivides every face "
         "each round (uniform); above 0, a face is refined while a vertex's mean edge length "
         "exceeds L_min at hull vertices, or γ·L_min elsewhere (denser near hull vertices)",
-        min=0.0, max=2.0, soft_max=0.5, precision=4,
+        min=0.0,
+        max=2.0,
+        soft_max=0.5,
+        precision=4,
     )
     refinement_factor: float = param(
         2.0,
         "Refinement factor γ > 1 of the paper's criterion L_i > γ·L_min for vertices away from "
         "the hull vertices (only used when the target edge length is above 0)",
-        name="Refinement Factor γ", min=1.0, max=100.0, soft_max=10.0,
+        name="Refinement Factor γ",
+        min=1.0,
+        max=100.0,
+        soft_max=10.0,
     )
     # Pressure and external forces
     pr_in: float = param(
         0.5,
-        "Internal pressure PR_in. The net pressure PR_in − PR_out contracts the foil when "
-        "negative. Paper: 0.5",
-        name="PR In", min=0.0, max=1000.0, soft_max=10.0,
+        "Internal pressure PR_in. The net pressure PR_in − PR_out contracts the foil when negative. Paper: 0.5",
+        name="PR In",
+        min=0.0,
+        max=1000.0,
+        soft_max=10.0,
     )
     pr_out: float = param(
         1.0,
-        "External pressure PR_out. The net pressure PR_in − PR_out contracts the foil when "
-        "negative. Paper: 1.0",
-        name="PR Out", min=0.0, max=1000.0, soft_max=10.0,
+        "External pressure PR_out. The net pressure PR_in − PR_out contracts the foil when negative. Paper: 1.0",
+        name="PR Out",
+        min=0.0,
+        max=1000.0,
+        soft_max=10.0,
     )
     pressure_scaling_factor: float = param(
         10.0,
         "Amplifies the pressure force relative to elasticity. Paper: 10; typical 1 to 50",
-        min=0.0, max=10000.0, soft_min=1.0, soft_max=50.0,
+        min=0.0,
+        max=10000.0,
+        soft_min=1.0,
+        soft_max=50.0,
     )
     pressure_mode: str = param(
         "GLOBAL_COM",
@@ -66,44 +81,70 @@ class FoilParams:
         0.03,
         "Fraction of the full pressure added each iteration (pressure ramp), so the foil "
         "starts gently. Paper: 0.03; typical 0.01 to 0.05",
-        min=0.0, max=1.0, soft_min=0.01, soft_max=0.05, precision=3,
+        min=0.0,
+        max=1.0,
+        soft_min=0.01,
+        soft_max=0.05,
+        precision=3,
     )
     # Snapping and mesh constraints
     snapping_tolerance: float = param(
         0.02,
         "Distance (in the cloud normalised to [−1, 1]) within which a foil vertex snaps onto "
         "a cloud point and becomes fixed. Paper: 0.02; typical 0.001 (strict) to 0.05 (loose)",
-        min=1e-6, max=1.0, soft_min=0.001, soft_max=0.05, precision=4,
+        min=1e-6,
+        max=1.0,
+        soft_min=0.001,
+        soft_max=0.05,
+        precision=4,
     )
     max_nn_snapping_iterations: int = param(
         5,
         "Nearest-neighbour snapping passes per iteration, each claiming further cloud points "
         "for still-free vertices. Paper: 5",
-        name="Max NN Snapping Iterations", min=0, max=100, soft_max=20,
+        name="Max NN Snapping Iterations",
+        min=0,
+        max=100,
+        soft_max=20,
     )
     # Deformation criteria and convergence
     deformation_tolerance: float = param(
         1e-5,
         "Convergence: stop when the largest vertex displacement of an iteration falls below "
         "this (normalised units). Paper: 1e-5; typical 1e-6 (strict) to 1e-3 (loose)",
-        min=1e-12, max=1.0, soft_min=1e-6, soft_max=1e-3, precision=6,
+        min=1e-12,
+        max=1.0,
+        soft_min=1e-6,
+        soft_max=1e-3,
+        precision=6,
     )
     m_tol: float = param(
         0.016,
         "Largest displacement a vertex may make in one iteration (normalised units). Paper: "
         "0.016, 80% of the snapping tolerance",
-        name="mTol", min=1e-6, max=1.0, soft_max=0.05, precision=4,
+        name="mTol",
+        min=1e-6,
+        max=1.0,
+        soft_max=0.05,
+        precision=4,
     )
     deformation_max_iterations: int = param(
         200,
         "Iteration limit of the contraction. Paper: 200; typical 50 to 500",
-        min=1, max=100000, soft_min=50, soft_max=500,
+        min=1,
+        max=100000,
+        soft_min=50,
+        soft_max=500,
     )
     dt: float = param(
         0.03,
-        "Explicit Euler time step; clamped to the CFL bound 2/ω_max with a warning. Paper: "
-        "0.03; typical 0.01 to 0.05",
-        name="Δt", min=1e-6, max=10.0, soft_min=0.01, soft_max=0.05, precision=3,
+        "Explicit Euler time step; clamped to the CFL bound 2/ω_max with a warning. Paper: 0.03; typical 0.01 to 0.05",
+        name="Δt",
+        min=1e-6,
+        max=10.0,
+        soft_min=0.01,
+        soft_max=0.05,
+        precision=3,
     )
     adaptive_time_step: bool = param(
         False,
@@ -113,20 +154,25 @@ class FoilParams:
     # Smoothing and damping
     smoothing_iterations: int = param(
         1,
-        "Laplacian smoothing passes per iteration on free vertices; 0 disables. Paper: 1; "
-        "typical 1 to 5",
-        min=0, max=100, soft_max=5,
+        "Laplacian smoothing passes per iteration on free vertices; 0 disables. Paper: 1; typical 1 to 5",
+        min=0,
+        max=100,
+        soft_max=5,
     )
     smoothing_tol: float = param(
         0.02,
         "Smoothing strength λ: how far a vertex moves toward its neighbours' mean per pass. "
         "Paper: 0.02, linked to the snapping tolerance",
-        min=0.0, max=1.0, soft_max=0.5, precision=3,
+        min=0.0,
+        max=1.0,
+        soft_max=0.5,
+        precision=3,
     )
     damping_factor: float = param(
         1.0,
         "Force dissipation: 1.0 means no damping, values below 0.5–0.8 damp strongly. Paper: 1.0",
-        min=0.0, max=1.0,
+        min=0.0,
+        max=1.0,
     )
     # Elasticity and structural constraints
     apply_snapping: bool = param(
@@ -135,29 +181,40 @@ class FoilParams:
     )
     stiffness: float = param(
         0.01,
-        "Elastic resistance k of the foil's edges; 0 removes elasticity, 0.05–0.2 resists "
-        "strongly. Paper: 0.01",
-        min=0.0, max=100.0, soft_max=0.2, precision=3,
+        "Elastic resistance k of the foil's edges; 0 removes elasticity, 0.05–0.2 resists strongly. Paper: 0.01",
+        min=0.0,
+        max=100.0,
+        soft_max=0.2,
+        precision=3,
     )
     strain_factor: float = param(
         10.0,
         "How much stiffer an edge becomes beyond the maximum strain. Paper: 10; typical 5 to 15",
-        min=0.0, max=1000.0, soft_min=5.0, soft_max=15.0,
+        min=0.0,
+        max=1000.0,
+        soft_min=5.0,
+        soft_max=15.0,
     )
     max_strain: float = param(
         0.7,
         "Strain beyond which strain stiffening applies. Paper: 0.7; typical 0.5 to 1.0",
-        min=0.0, max=100.0, soft_min=0.5, soft_max=1.0,
+        min=0.0,
+        max=100.0,
+        soft_min=0.5,
+        soft_max=1.0,
     )
     test_vertex_count: int = param(
         3,
         "Number of foil vertices whose pressure, elastic and total forces and displacement are "
         "recorded every iteration (the paper's test-point analysis)",
-        min=0, max=100,
+        min=0,
+        max=100,
     )
     distance_factor_strength: float = param(
         1.0,
         "How quickly fixed vertices' influence decays with distance: lower values widen the "
         "region they hold, higher values localise it. Paper: 1",
-        min=0.0, max=100.0, soft_max=10.0,
+        min=0.0,
+        max=100.0,
+        soft_max=10.0,
     )
