@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PLATFORM_ZIP = $(firstword $(wildcard dist/ffmg-*-linux_x64.zip))
 
-.PHONY: all venv test lint test-core test-blender test-installed dist dist-linux demo bench clean
+.PHONY: all venv test lint test-core test-blender test-installed test-blender-real dist dist-linux demo bench clean
 
 all: test
 
@@ -39,8 +39,14 @@ dist-linux: $(STAMP)
 test-installed: dist-linux
 	@home=$$(mktemp -d) && \
 	HOME=$$home BLENDER_USER_RESOURCES=$$home/blender FFMG_TEST_MODE=installed \
-	FFMG_ZIP=$(abspath $(PLATFORM_ZIP)) $(PY) -m pytest -q -p no:cacheprovider tests/blender; \
+	FFMG_ZIP=$(abspath $(PLATFORM_ZIP)) $(PY) -m pytest -q tests/blender; \
 	status=$$?; rm -rf $$home; exit $$status
+
+# The same Blender tests in a real Blender binary: Debian trixie's Blender 4.3 (Python 3.13,
+# numpy 2) in a debootstrap root cached in /var/cache/ffmg (root needed; fails, never skips).
+# Extra pytest arguments: make test-blender-real PYTEST_ARGS='-k mirror'.
+test-blender-real: dist-linux
+	scripts/real_blender.sh $(abspath $(PLATFORM_ZIP)) $(PYTEST_ARGS)
 
 test: lint test-core test-blender test-installed
 

@@ -18,8 +18,8 @@ def main() -> int:
     argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
     if not any(not a.startswith("-") for a in argv):
         argv.append(os.path.join(HERE, "blender"))
-    # Blender has no pytest cache dir to write to in every install; keep runs clean.
-    return int(pytest.main(["-p", "no:cacheprovider", "--rootdir", os.path.dirname(HERE), *argv]))
+    # tests/pytest.ini makes tests/ the rootdir (the repository root is the extension package).
+    return int(pytest.main(["-c", os.path.join(HERE, "pytest.ini"), "--rootdir", HERE, *argv]))
 
 
 if __name__ == "__main__":
