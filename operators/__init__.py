@@ -3,9 +3,9 @@
 Modules follow the data flow: mirror → rays → grid → cloud → foil → frames → video.
 """
 
-from . import mirror
+from . import detector, mirror, rays
 
-_modules = [mirror]
+_modules = [mirror, rays, detector]
 
 
 def register():

@@ -47,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 
 from .detector import optimize_focus, rms_quadratic
-from .trace import transform_directions, transform_points
+from .trace import exact_similarity, transform_directions, transform_points
 
 
 def _kappa(surface):
@@ -123,7 +123,7 @@ def analytic_best_focus(surface, h_max=None, order: int = 200):
 def _local(records, matrix):
     if matrix is None:
         return records.origin, records.hit, records.direction, getattr(records, "path", None)
-    inv = np.linalg.inv(np.asarray(matrix, dtype=float))
+    inv = np.linalg.inv(exact_similarity(matrix))
     path = getattr(records, "path", None)
     if path is not None:
         path = transform_points(inv, path.reshape(-1, 3)).reshape(path.shape)

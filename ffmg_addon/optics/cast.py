@@ -74,9 +74,37 @@ def _finish(records, params, box, stats, t0):
 def cast_surface(surface, matrix=None, params: RayParams | None = None, extra_sources=(), box=None) -> CastResult:
     """Trace the exact surface (local frame) and map everything to world space with ``matrix``."""
     params = params or RayParams()
+    t0 = time.perf_counter()
+    rec = trace_surface_world(surface, matrix, params, extra_sources)
+    return _finish(rec, params, box, {"path": "analytic"}, t0)
+
+
+def trace_mesh_world(intersector, local_points, matrix=None, params: RayParams | None = None, extra_sources=()):
+    """Trace a world-space mesh through ``intersector``; the beam runs along the mirror's local −Z.
+
+    ``local_points`` are the mirror's vertices in its local frame (they define the beam's
+    footprint); ``matrix`` maps local to world. Returns world-space RayRecords.
+    """
+    params = params or RayParams()
+    check_params(params, extra_sources)
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
+    rays = make_rays(
+        aperture_for_points(local_points),
+        default_sources(params.ray_count, extra_sources),
+        params.sampling,
+        params.seed,
+    )
+    origins = transform_points(m, rays.origins)
+    dirs = transform_directions(m, rays.directions)
+    res = trace(intersector, origins, dirs, params.max_bounces)
+    return RayRecords.from_trace(origins, rays.source, res)
+
+
+def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):
+    """World-space RayRecords of the exact surface (traced in its local frame)."""
+    params = params or RayParams()
     check_params(params, extra_sources)
     surface.validate()
-    t0 = time.perf_counter()
     rays = make_rays(
         aperture_for_surface(surface), default_sources(params.ray_count, extra_sources), params.sampling, params.seed
     )
@@ -85,8 +113,15 @@ def cast_surface(surface, matrix=None, params: RayParams | None = None, extra_so
     if matrix is not None:
         res = result_to_world(res, matrix)
         origins = transform_points(matrix, origins)
-    rec = RayRecords.from_trace(origins, rays.source, res)
-    return _finish(rec, params, box, {"path": "analytic"}, t0)
+    return RayRecords.from_trace(origins, rays.source, res)
+
+
+def local_frame(matrix):
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
+    try:
+        return np.linalg.inv(m)
+    except np.linalg.LinAlgError as exc:
+        raise OpticsError("The mirror's transform is singular (zero scale on some axis)") from exc
 
 
 def cast_mesh(
@@ -100,23 +135,17 @@ def cast_mesh(
     box=None,
     smooth=True,
 ) -> CastResult:
-    """Trace a world-space triangle mesh; the beam runs along the mirror's local −Z (``matrix``)."""
+    """Trace a world-space triangle mesh with the numpy tracer and build its focal body."""
     params = params or RayParams()
     check_params(params, extra_sources)
     v = np.asarray(vertices, dtype=float)
-    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
-    try:
-        inv = np.linalg.inv(m)
-    except np.linalg.LinAlgError as exc:
-        raise OpticsError("The mirror's transform is singular (zero scale on some axis)") from exc
+    inv = local_frame(matrix)
     t0 = time.perf_counter()
     tracer = MeshTracer(v, faces, vertex_normals, segment, smooth, max_memory_mb=params.max_memory_mb)
-    local = transform_points(inv, v)
-    rays = make_rays(
-        aperture_for_points(local), default_sources(params.ray_count, extra_sources), params.sampling, params.seed
-    )
-    origins = transform_points(m, rays.origins)
-    dirs = transform_directions(m, rays.directions)
-    res = trace(tracer.intersector(), origins, dirs, params.max_bounces)
-    rec = RayRecords.from_trace(origins, rays.source, res)
+    rec = trace_mesh_world(tracer.intersector(), transform_points(inv, v), matrix, params, extra_sources)
     return _finish(rec, params, box, {"path": "mesh"}, t0)
+
+
+def cast_records(records, params: RayParams | None = None, box=None, path: str = "", t0=None) -> CastResult:
+    """Grid and focal body of records traced elsewhere (e.g. with Blender's BVHTree)."""
+    return _finish(records, params or RayParams(), box, {"path": path}, time.perf_counter() if t0 is None else t0)

@@ -80,6 +80,21 @@ class RayParams:
         False,
         "Also count the incoming rays (source to first hit) in the density grid, not only the reflected light",
     )
+    mesh_tracer: str = param(
+        "BVH",
+        "How meshes not made by Add Mirror are traced (mirrors from Add Mirror use their exact surface)",
+        items=(
+            ("BVH", "BVH tree", "Blender's BVHTree ray casts on the evaluated mesh"),
+            ("NUMPY", "NumPy", "The extension's vectorized ray–triangle tracer (Möller–Trumbore, grid broad phase)"),
+        ),
+    )
+    draw_ray_count: int = param(
+        200,
+        "Rays drawn in the viewport as an edges mesh after a cast (an even sample of the rays that hit); 0 draws none",
+        min=0,
+        max=100_000,
+        soft_max=5000,
+    )
     max_memory_mb: float = param(
         2048.0,
         "Refuse a grid or ray set whose arrays would need more memory than this (MiB)",

@@ -173,14 +173,25 @@ def trace_surface(surface, origins, dirs, max_bounces: int = 4) -> TraceResult:
 # -- frames ---------------------------------------------------------------------------
 
 
-def similarity_scale(matrix) -> float | None:
-    """The uniform scale of a 4×4 similarity transform, or None if it scales unevenly or shears."""
+def similarity_scale(matrix, rtol: float = 1e-5) -> float | None:
+    """The uniform scale of a 4×4 similarity transform, or None if it scales unevenly or shears.
+
+    The tolerance admits Blender's float32 object matrices (about 1e-7 relative).
+    """
     m = np.asarray(matrix, dtype=float)[:3, :3]
     g = m.T @ m
     s2 = np.trace(g) / 3
-    if s2 <= 0 or not np.allclose(g, s2 * np.eye(3), rtol=1e-9, atol=1e-12 * s2):
+    if s2 <= 0 or not np.allclose(g, s2 * np.eye(3), rtol=0, atol=rtol * s2):
         return None
     return float(np.sqrt(s2))
+
+
+def exact_similarity(matrix) -> np.ndarray:
+    """The nearest exact similarity (rotation × uniform scale, same translation) to a near-similar matrix."""
+    m = np.array(matrix, dtype=float)
+    u, sv, vt = np.linalg.svd(m[:3, :3])
+    m[:3, :3] = (u @ vt) * sv.mean()
+    return m
 
 
 def transform_points(matrix, p):
@@ -198,6 +209,7 @@ def result_to_world(result: TraceResult, matrix) -> TraceResult:
     """The same trace with every point and direction mapped by a 4×4 similarity ``matrix``."""
     if similarity_scale(matrix) is None:
         raise OpticsError("The mirror's transform scales unevenly or shears: apply its scale first")
+    matrix = exact_similarity(matrix)
     shape = result.path.shape
     return TraceResult(
         result.valid,

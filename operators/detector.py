@@ -1,0 +1,268 @@
+"""The detector plane (the paper's "planar surface analogous to a CCD"): add, analyse, focus.
+
+``ffmg.add_detector`` puts a plane across the active mirror's axis at its paraxial focus,
+linked to that mirror; ``ffmg.analyze_spot`` traces the mirror and measures the spot on
+the active detector; ``ffmg.optimize_focus`` moves the detector along its normal to the
+exact RMS minimum. Both store ``ffmg_rms_radius`` and ``ffmg_spot_centroid`` on it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import bpy
+import numpy as np
+from bpy.props import FloatProperty, IntProperty, StringProperty
+from mathutils import Matrix, Vector
+
+from ..ffmg_addon.optics.detector import optimize_focus, save_through_focus_csv, spot, through_focus
+from ..ffmg_addon.optics.errors import OpticsError
+from ..ffmg_addon.optics.mesh_trace import MeshTracer
+from ..ffmg_addon.optics.trace import reflect, transform_directions, transform_points
+from ..panels.settings import ray_params
+from .mesh_io import mesh_from_arrays
+from .mirror import mirror_surface_of
+from .rays import MirrorGeometry, is_exact_mirror, link_new_object, make_active, point_cloud_mesh, trace_object
+
+DETECTOR_KEY = "ffmg_detector_of"
+SPOT_KEY = "ffmg_spot_of"
+
+
+def _axis_frame(obj):
+    """The mirror's world matrix without scale (its local axes, unit length) as numpy."""
+    m = np.array(obj.matrix_world, dtype=float)
+    r = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)
+    out = np.eye(4)
+    out[:3, :3] = r
+    out[:3, 3] = m[:3, 3]
+    return out
+
+
+def paraxial_focus(context, mirror):
+    """(world focus point, world unit axis, plane size) of a mirror object."""
+    m = np.array(mirror.matrix_world, dtype=float)
+    axis = transform_directions(m, np.array([[0.0, 0.0, 1.0]]))[0]
+    if is_exact_mirror(mirror):
+        s = mirror_surface_of(mirror)
+        focus = transform_points(m, np.array([[0.0, 0.0, s.paraxial_focus]]))[0]
+        scale = float(np.cbrt(abs(np.linalg.det(m[:3, :3]))))
+        return focus, axis, 0.5 * s.aperture * scale
+    # Any other mesh: trace a ring of near-axis rays and see where they cross the axis.
+    geo = MirrorGeometry(mirror, context.evaluated_depsgraph_get())
+    if len(geo.faces) == 0:
+        raise OpticsError(f"'{mirror.name}' has no faces: it cannot focus light")
+    lo, hi = geo.local_vertices.min(axis=0), geo.local_vertices.max(axis=0)
+    c = (lo + hi) / 2
+    half = 0.5 * float(max(hi[0] - lo[0], hi[1] - lo[1]))
+    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    h = 0.02 * half
+    o_loc = np.stack([c[0] + h * np.cos(ang), c[1] + h * np.sin(ang), np.full(16, hi[2] + half)], axis=1)
+    o = transform_points(m, o_loc)
+    d = transform_directions(m, np.tile([0.0, 0.0, -1.0], (16, 1)))
+    tracer = MeshTracer(geo.vertices, geo.faces, geo.normals)
+    t, face, hit = tracer.intersect(o, d)
+    ok = face >= 0
+    if ok.sum() < 3:
+        raise OpticsError(f"Rays along '{mirror.name}''s axis (local −Z) do not hit it: it has no focus to find")
+    r = reflect(d[ok], tracer.normals_at(face[ok], hit[ok]))
+    p0 = transform_points(m, np.array([[c[0], c[1], 0.0]]))[0]
+    # Closest approach of each reflected ray to the axis line p0 + s·axis.
+    w0 = hit[ok] - p0
+    b = r @ axis
+    denom = 1 - b**2
+    s_axis = (w0 @ axis - b * np.einsum("ij,ij->i", r, w0)) / np.maximum(denom, 1e-300)
+    good = denom > 1e-12
+    if not good.any():
+        raise OpticsError(f"'{mirror.name}' sends light straight back along its axis: it has no focus")
+    focus = p0 + float(np.median(s_axis[good])) * axis
+    return focus, axis, half * float(np.linalg.norm(m[:3, 0]))
+
+
+def _mirror_of(detector):
+    if detector is None:
+        raise OpticsError("No active object: select a detector made by Add Detector")
+    name = detector.get(DETECTOR_KEY)
+    if name is None:
+        raise OpticsError(f"'{detector.name}' is not a detector: add one with Add Detector, with a mirror active")
+    mirror = bpy.data.objects.get(name)
+    if mirror is None:
+        raise OpticsError(f"The mirror '{name}' of detector '{detector.name}' no longer exists")
+    return mirror
+
+
+def _plane(detector):
+    m = np.array(detector.matrix_world, dtype=float)
+    point = m[:3, 3].copy()
+    normal = transform_directions(np.linalg.inv(m).T, np.array([[0.0, 0.0, 1.0]]))[0]
+    return point, normal
+
+
+def _store_spot(context, detector, sp):
+    detector["ffmg_rms_radius"] = float(sp.rms_radius)
+    detector["ffmg_spot_centroid"] = [float(x) for x in sp.centroid]
+    detector["ffmg_max_radius"] = float(sp.max_radius)
+    detector["ffmg_spot_rays"] = int(sp.count)
+    # The spot diagram: the hits on the plane as a point mesh, replacing the previous one.
+    name = f"{detector.name} Spot"
+    old = [o for o in bpy.data.objects if o.get(SPOT_KEY) == detector.name]
+    mesh = point_cloud_mesh(name, sp.points)
+    spot_obj = link_new_object(context, name, mesh)
+    spot_obj[SPOT_KEY] = detector.name
+    for o in old:
+        data = o.data
+        bpy.data.objects.remove(o)
+        if data is not None and data.users == 0:
+            bpy.data.meshes.remove(data)
+    spot_obj.name = name
+    return spot_obj
+
+
+class FFMG_OT_add_detector(bpy.types.Operator):
+    """Add a detector plane across the active mirror's axis at its paraxial focus, linked to that mirror"""
+
+    bl_idname = "ffmg.add_detector"
+    bl_label = "Add Detector"
+    bl_options = {"REGISTER", "UNDO"}
+
+    size: FloatProperty(
+        name="Size",
+        default=0.0,
+        min=0.0,
+        soft_max=10.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+        description="Side of the square detector; 0 makes it half the mirror's aperture",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def execute(self, context):
+        mirror = context.active_object
+        try:
+            if mirror is None:
+                raise OpticsError("No active object: select the mirror the detector belongs to")
+            if mirror.type != "MESH":
+                raise OpticsError(f"'{mirror.name}' is not a mesh, so it is not a mirror")
+            if mirror.get(DETECTOR_KEY) is not None:
+                raise OpticsError(f"'{mirror.name}' is a detector: select its mirror instead")
+            focus, axis, size = paraxial_focus(context, mirror)
+        except OpticsError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        side = self.size if self.size > 0 else max(size, 1e-6)
+        h = side / 2
+        verts = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+        mesh = mesh_from_arrays(f"{mirror.name} Detector", verts, faces=np.array([[0, 1, 2], [0, 2, 3]]))
+        det = link_new_object(context, f"{mirror.name} Detector", mesh)
+        frame = _axis_frame(mirror)
+        frame[:3, 3] = focus
+        det.matrix_world = Matrix(frame.tolist())
+        det[DETECTOR_KEY] = mirror.name
+        det["ffmg_paraxial_focus"] = [float(x) for x in focus]
+        det["ffmg_axis"] = [float(x) for x in axis]
+        det.display_type = "WIRE"
+        det.hide_render = True
+        make_active(context, det)
+        return {"FINISHED"}
+
+
+class FFMG_OT_analyze_spot(bpy.types.Operator):
+    """Trace the detector's mirror and measure the spot on the active detector: RMS radius about the centroid, geometric radius, centroid; optionally a through-focus table"""  # noqa: E501
+
+    bl_idname = "ffmg.analyze_spot"
+    bl_label = "Analyze Spot"
+    bl_options = {"REGISTER", "UNDO"}
+
+    table_path: StringProperty(
+        name="Through-Focus CSV",
+        subtype="FILE_PATH",
+        default="",
+        description="Write RMS and geometric radius against plane position along the normal to this CSV",
+    )
+    table_range: FloatProperty(
+        name="Range",
+        default=0.0,
+        min=0.0,
+        soft_max=10.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+        description="Half-width of the through-focus scan; 0 uses a tenth of the mirror-to-detector distance",
+    )
+    table_steps: IntProperty(name="Steps", default=41, min=2, max=10000, description="Planes in the scan")
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def execute(self, context):
+        det = context.active_object
+        try:
+            mirror = _mirror_of(det)
+            records, _, _ = trace_object(context, mirror, ray_params(context.scene))
+            point, normal = _plane(det)
+            sp = spot(records, point, normal)
+            table = None
+            if self.table_path:
+                r = self.table_range or 0.1 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
+                table = through_focus(records, point, normal, np.linspace(-r, r, self.table_steps))
+                full = bpy.path.abspath(self.table_path)
+                os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
+                save_through_focus_csv(full, table)
+        except (OpticsError, OSError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        _store_spot(context, det, sp)
+        make_active(context, det)
+        self.report(
+            {"INFO"}, f"RMS radius {sp.rms_radius:.6g}, geometric radius {sp.max_radius:.6g} ({sp.count:,} rays)"
+        )
+        return {"FINISHED"}
+
+
+class FFMG_OT_optimize_focus(bpy.types.Operator):
+    """Move the active detector along its normal to the position of least RMS spot radius (an exact bounded minimum)"""  # noqa: E501
+
+    bl_idname = "ffmg.optimize_focus"
+    bl_label = "Optimize Focus"
+    bl_options = {"REGISTER", "UNDO"}
+
+    search_range: FloatProperty(
+        name="Search Range",
+        default=0.0,
+        min=0.0,
+        soft_max=10.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+        description="How far the detector may move either way along its normal; 0 allows half the "
+        "mirror-to-detector distance",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def execute(self, context):
+        det = context.active_object
+        try:
+            mirror = _mirror_of(det)
+            records, _, _ = trace_object(context, mirror, ray_params(context.scene))
+            point, normal = _plane(det)
+            r = self.search_range or 0.5 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
+            fr = optimize_focus(records, point, normal, (-r, r))
+        except OpticsError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        mw = det.matrix_world.copy()
+        mw.translation = Vector(fr.point.tolist())
+        det.matrix_world = mw
+        det["ffmg_focus_offset"] = float(fr.offset)
+        _store_spot(context, det, fr.spot)
+        make_active(context, det)
+        self.report({"INFO"}, f"Moved {fr.offset:+.6g} along the normal: RMS radius {fr.rms_radius:.6g}")
+        return {"FINISHED"}
+
+
+_classes = (FFMG_OT_add_detector, FFMG_OT_analyze_spot, FFMG_OT_optimize_focus)
+register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -1,0 +1,333 @@
+"""``ffmg.cast_rays``: trace the active mirror, record every ray, and leave the focal body active.
+
+Mirrors made by ``ffmg.add_mirror`` (exact surface stored on the object, no modifiers,
+a similarity transform) are traced on their exact surface. Any other mesh is traced on
+its evaluated world-space triangles, with normals interpolated from its corner normals,
+by Blender's BVHTree or by the core's numpy tracer (``scene.ffmg.mesh_tracer``).
+Everything is computed before anything is written, so a refusal leaves no trace.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import bpy
+import numpy as np
+from bpy.props import StringProperty
+
+from ..ffmg_addon.mirrors import MirrorError
+from ..ffmg_addon.optics.analytic import validation_summary
+from ..ffmg_addon.optics.cast import cast_records, check_params, local_frame, trace_mesh_world, trace_surface_world
+from ..ffmg_addon.optics.errors import OpticsError
+from ..ffmg_addon.optics.mesh_trace import MeshTracer, interpolated_normals
+from ..ffmg_addon.optics.records import save_csv, save_npz
+from ..ffmg_addon.optics.trace import similarity_scale, transform_points
+from ..panels.settings import ray_params
+from .mesh_io import mesh_from_arrays
+from .mirror import mirror_surface_of
+
+FOCAL_BODY_KEY = "ffmg_focal_body_of"
+RAYS_KEY = "ffmg_rays_of"
+
+
+# -- reading the mirror ---------------------------------------------------------------
+
+
+class MirrorGeometry:
+    """World-space triangles of an evaluated mesh, unwelded: 3 vertices and 3 corner normals per triangle."""
+
+    def __init__(self, obj, depsgraph):
+        obj_eval = obj.evaluated_get(depsgraph)
+        mesh = obj_eval.to_mesh()
+        try:
+            self.matrix = np.array(obj_eval.matrix_world, dtype=float)
+            co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+            mesh.vertices.foreach_get("co", co)
+            local = co.reshape(-1, 3).astype(float)
+            mesh.calc_loop_triangles()
+            nt = len(mesh.loop_triangles)
+            tri_v = np.empty(nt * 3, dtype=np.int32)
+            tri_l = np.empty(nt * 3, dtype=np.int32)
+            poly = np.empty(nt, dtype=np.int32)
+            mesh.loop_triangles.foreach_get("vertices", tri_v)
+            mesh.loop_triangles.foreach_get("loops", tri_l)
+            mesh.loop_triangles.foreach_get("polygon_index", poly)
+            corner = getattr(mesh, "corner_normals", None)
+            if corner is not None and len(corner) == len(mesh.loops):
+                cn = np.empty(len(mesh.loops) * 3, dtype=np.float32)
+                corner.foreach_get("vector", cn)
+                normals = cn.reshape(-1, 3)[tri_l].astype(float)
+            else:  # Blender before 4.1
+                vn = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+                mesh.vertices.foreach_get("normal", vn)
+                normals = vn.reshape(-1, 3)[tri_v].astype(float)
+            self.segment = np.zeros(nt, dtype=np.int64)
+            attr = mesh.attributes.get("segment")
+            if attr is not None and attr.domain == "FACE" and attr.data_type == "INT":
+                seg = np.empty(len(mesh.polygons), dtype=np.int32)
+                attr.data.foreach_get("value", seg)
+                self.segment = seg[poly].astype(np.int64)
+        finally:
+            obj_eval.to_mesh_clear()
+        self.local_vertices = local
+        m3 = self.matrix[:3, :3]
+        self.vertices = transform_points(self.matrix, local[tri_v])  # 3F × 3, world
+        nw = normals @ np.linalg.inv(m3)  # normals map by the inverse transpose
+        self.normals = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-300)
+        self.faces = np.arange(3 * nt, dtype=np.int64).reshape(-1, 3)
+
+
+class BVHIntersector:
+    """trace.trace() intersector on Blender's BVHTree; hits refined in double on the hit triangle."""
+
+    def __init__(self, geometry: MirrorGeometry):
+        from mathutils.bvhtree import BVHTree
+
+        g = geometry
+        self.g = g
+        self.bvh = BVHTree.FromPolygons(g.vertices.tolist(), g.faces.tolist(), all_triangles=True)
+        ext = np.ptp(g.vertices, axis=0) if len(g.vertices) else np.zeros(3)
+        self.eps = 1e-6 * float(np.linalg.norm(ext))
+        v = g.vertices
+        self.v0 = v[g.faces[:, 0]]
+        n = np.cross(v[g.faces[:, 1]] - self.v0, v[g.faces[:, 2]] - self.v0)
+        self.plane_n = n
+
+    def __call__(self, o, d, on_surface, last):
+        start = o + (self.eps * on_surface)[:, None] * d
+        cast = self.bvh.ray_cast
+        found = [cast(a, b)[2] for a, b in zip(start.tolist(), d.tolist())]
+        face = np.array([-1 if f is None else f for f in found], dtype=np.int64)
+        got = face >= 0
+        t = np.full(len(o), np.inf)
+        fg = face[got]
+        nrm = self.plane_n[fg]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t[got] = np.einsum("ij,ij->i", self.v0[fg] - o[got], nrm) / np.einsum("ij,ij->i", d[got], nrm)
+        hit = o + np.where(got, t, 0.0)[:, None] * d
+        n = np.full((len(o), 3), np.nan)
+        seg = np.full(len(o), -1, dtype=np.int64)
+        if got.any():
+            n[got] = interpolated_normals(self.g.vertices, self.g.normals, self.g.faces, fg, hit[got])
+            seg[got] = self.g.segment[fg]
+        return t, hit, n, seg, face
+
+
+def is_exact_mirror(obj) -> bool:
+    """True when the object can be traced on its stored exact surface."""
+    return (
+        mirror_surface_of(obj) is not None
+        and len(obj.modifiers) == 0
+        and similarity_scale(np.array(obj.matrix_world)) is not None
+    )
+
+
+def trace_object(context, obj, params, extra_sources=()):
+    """World-space RayRecords of a mirror object, the exact surface or None, and the path used."""
+    if obj is None:
+        raise OpticsError("No active object: select the mirror to trace")
+    if obj.type != "MESH":
+        raise OpticsError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: only meshes can be mirrors")
+    check_params(params, extra_sources)
+    if is_exact_mirror(obj):
+        surface = mirror_surface_of(obj)
+        try:
+            surface.validate()
+        except MirrorError as err:
+            raise OpticsError(f"'{obj.name}' stores an impossible mirror: {err}") from err
+        return trace_surface_world(surface, np.array(obj.matrix_world), params, extra_sources), surface, "analytic"
+    geo = MirrorGeometry(obj, context.evaluated_depsgraph_get())
+    if len(geo.faces) == 0:
+        raise OpticsError(f"'{obj.name}' has no faces: there is nothing for the light to hit")
+    local_frame(geo.matrix)  # refuses a singular transform
+    if params.mesh_tracer == "NUMPY":
+        tracer = MeshTracer(geo.vertices, geo.faces, geo.normals, geo.segment, max_memory_mb=params.max_memory_mb)
+        intersector, path = tracer.intersector(), "mesh (numpy)"
+    else:
+        intersector, path = BVHIntersector(geo), "mesh (BVHTree)"
+    return trace_mesh_world(intersector, geo.local_vertices, geo.matrix, params, extra_sources), None, path
+
+
+# -- writing Blender data ---------------------------------------------------------------
+
+
+def link_new_object(context, name, mesh):
+    obj = bpy.data.objects.new(name, mesh)
+    context.collection.objects.link(obj)
+    return obj
+
+
+def make_active(context, obj):
+    for other in context.selected_objects:
+        other.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+
+
+def point_cloud_mesh(name, points, int_attributes=None):
+    """A vertices-only mesh with INT point attributes."""
+    mesh = mesh_from_arrays(name, points)
+    for key, values in (int_attributes or {}).items():
+        attr = mesh.attributes.new(key, "INT", "POINT")
+        attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.int32))
+    return mesh
+
+
+def ray_lines(records, count, reach):
+    """Polylines origin → hits → beyond the last hit, for an even sample of the rays that hit."""
+    valid = np.flatnonzero(records.valid)
+    if count <= 0 or len(valid) == 0:
+        return None, None
+    pick = valid[np.unique(np.linspace(0, len(valid) - 1, min(count, len(valid))).astype(int))]
+    verts, edges = [], []
+    base = 0
+    for b in range(1, records.path.shape[1] + 1):
+        sel = pick[records.bounces[pick] == b]
+        if len(sel) == 0:
+            continue
+        pts = [records.origin[sel]] + [records.path[sel, k] for k in range(b)]
+        pts.append(records.hit[sel] + reach * records.direction[sel])
+        block = np.stack(pts, axis=1)  # n × (b + 2) × 3
+        n, m = block.shape[:2]
+        idx = base + np.arange(n * m).reshape(n, m)
+        edges.append(np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1))
+        verts.append(block.reshape(-1, 3))
+        base += n * m
+    return np.concatenate(verts), np.concatenate(edges)
+
+
+STAT_KEYS = (
+    "rays",
+    "hits",
+    "hit_fraction",
+    "cells_in_body",
+    "density_floor",
+    "max_density",
+    "cell_size",
+    "trace_seconds",
+    "grid_seconds",
+)
+
+
+def store_stats(target, stats):
+    for key in STAT_KEYS:
+        if key in stats:
+            target[f"ffmg_{key}"] = stats[key]
+    target["ffmg_grid_shape"] = list(stats.get("grid_shape", ()))
+    target["ffmg_trace_path"] = stats.get("path", "")
+
+
+class FFMG_OT_cast_rays(bpy.types.Operator):
+    """Trace collimated light off the active mirror along its local −Z, count the rays through every cell of a grid around the focus, and make the focal-body point cloud"""  # noqa: E501
+
+    bl_idname = "ffmg.cast_rays"
+    bl_label = "Cast Rays"
+    bl_options = {"REGISTER", "UNDO"}
+
+    export_path: StringProperty(
+        name="Export Rays",
+        subtype="FILE_PATH",
+        default="",
+        description="Write the per-ray records (origin, hit, direction, valid, source, segment; world space) to "
+        "this .npz file; empty writes nothing",
+    )
+    csv_path: StringProperty(
+        name="Export CSV",
+        subtype="FILE_PATH",
+        default="",
+        description="Also write the per-ray records as CSV (one row per ray); empty writes nothing",
+    )
+    summary_path: StringProperty(
+        name="Validation Summary",
+        subtype="FILE_PATH",
+        default="",
+        description="For exact mirrors, write the traced-versus-analytical comparison as JSON; empty writes nothing",
+    )
+    box_object: StringProperty(
+        name="Grid Box",
+        default="",
+        description="Name of an object whose world bounding box is the density grid; empty fits the grid around "
+        "where the reflected rays converge",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def execute(self, context):
+        scene = context.scene
+        obj = context.active_object
+        params = ray_params(scene)
+        try:
+            box = self._box(context)
+            t0 = time.perf_counter()
+            records, surface, path = trace_object(context, obj, params)
+            result = cast_records(records, params, box, path, t0)
+            summary = validation_summary(records, surface, np.array(obj.matrix_world)) if surface else None
+            self._export(records, summary)
+        except (OpticsError, OSError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+
+        body = result.body
+        name = f"{obj.name} Focal Body"
+        mesh = point_cloud_mesh(name, body.centers, {"density": body.density, "layer": body.layer})
+        cloud = link_new_object(context, name, mesh)
+        cloud[FOCAL_BODY_KEY] = obj.name
+        store_stats(cloud, result.stats)
+        store_stats(obj, result.stats)
+        cloud["ffmg_layer_thresholds"] = [float(x) for x in body.thresholds]
+        if summary is not None:
+            text = json.dumps(summary)
+            cloud["ffmg_validation"] = text
+            obj["ffmg_validation"] = text
+        grid = result.density.grid
+        reach = 1.5 * float(np.linalg.norm(grid.hi - grid.lo)) + float(
+            np.median(np.linalg.norm(records.hit[records.valid] - (grid.lo + grid.hi) / 2, axis=1))
+        )
+        verts, edges = ray_lines(records, params.draw_ray_count, reach)
+        if verts is not None:
+            rays_obj = link_new_object(
+                context, f"{obj.name} Rays", mesh_from_arrays(f"{obj.name} Rays", verts, edges=edges)
+            )
+            rays_obj[RAYS_KEY] = obj.name
+            rays_obj.hide_render = True
+        make_active(context, cloud)
+        s = result.stats
+        self.report(
+            {"INFO"},
+            f"Traced {s['rays']:,} rays ({path}), {100 * s['hit_fraction']:.1f}% hit; "
+            f"{s['cells_in_body']:,} cells at ≥ {s['density_floor']} rays",
+        )
+        return {"FINISHED"}
+
+    def _box(self, context):
+        if not self.box_object:
+            return None
+        box = bpy.data.objects.get(self.box_object)
+        if box is None:
+            raise OpticsError(f"There is no object named '{self.box_object}' to use as the grid box")
+        corners = np.array([tuple(c) for c in box.bound_box], dtype=float)
+        world = transform_points(np.array(box.matrix_world), corners)
+        lo, hi = world.min(axis=0), world.max(axis=0)
+        if np.any(hi - lo <= 0):
+            raise OpticsError(f"The grid box '{box.name}' is flat: it needs a size on every axis")
+        return lo, hi
+
+    def _export(self, records, summary):
+        for path, writer in ((self.export_path, save_npz), (self.csv_path, save_csv)):
+            if path:
+                full = bpy.path.abspath(path)
+                os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
+                writer(full, records)
+        if self.summary_path and summary is not None:
+            full = bpy.path.abspath(self.summary_path)
+            os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
+            with open(full, "w") as fh:
+                json.dump(summary, fh, indent=2)
+
+
+_classes = (FFMG_OT_cast_rays,)
+register, unregister = bpy.utils.register_classes_factory(_classes)

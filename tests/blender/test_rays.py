@@ -1,0 +1,242 @@
+"""ffmg.cast_rays, add_detector, analyze_spot and optimize_focus in Blender.
+
+Exact optics used here (derived in tests/core/test_optics_trace.py): a sphere of radius R
+sends the ray of height h (sin θ = h/R) across its axis at z = R − R/(2 cos θ) from the
+vertex; the paraxial focus is at R/2. For a paraboloid every ray passes (0, 0, R/2).
+"""
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+from mathutils import Matrix
+
+R, D = 2.0, 1.0
+
+
+def _settings(scene, rays=20000, resolution=32):
+    scene.ffmg.ray_count = rays
+    scene.ffmg.grid_resolution = resolution
+    scene.ffmg.draw_ray_count = 50
+
+
+def _add_mirror(shape="SPHERICAL", **kw):
+    assert bpy.ops.ffmg.add_mirror(shape=shape, radius_of_curvature=R, aperture=D, resolution=48, **kw) == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def _activate(obj):
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+
+
+def _point_attr(mesh, name):
+    attr = mesh.attributes[name]
+    out = np.empty(len(attr.data), dtype=np.int32)
+    attr.data.foreach_get("value", out)
+    return attr, out
+
+
+def test_cast_rays_leaves_the_focal_body_active_and_exports(clean_scene, tmp_path):
+    _settings(clean_scene)
+    mirror = _add_mirror()
+    path = tmp_path / "rays.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    cloud = bpy.context.active_object
+    assert cloud is not mirror and cloud.type == "MESH"
+    assert len(cloud.data.vertices) > 10 and len(cloud.data.edges) == 0 and len(cloud.data.polygons) == 0
+    attr, density = _point_attr(cloud.data, "density")
+    assert attr.data_type == "INT" and attr.domain == "POINT"
+    floor = math.ceil(clean_scene.ffmg.min_density * 20000)
+    assert density.min() >= floor and cloud["ffmg_density_floor"] == floor
+    lattr, layer = _point_attr(cloud.data, "layer")
+    assert lattr.data_type == "INT" and layer.min() == 0
+    assert cloud["ffmg_rays"] == 20000 and cloud["ffmg_hit_fraction"] == pytest.approx(1.0)
+    with np.load(path) as z:
+        assert sorted(z.files) == sorted(["origin", "hit", "direction", "valid", "source", "segment"])
+        hit, d, valid = z["hit"], z["direction"], z["valid"]
+    assert valid.all() and len(valid) == 20000
+    # Every traced ray crosses the axis where exact optics says.
+    h = np.hypot(hit[:, 0], hit[:, 1])
+    t = -(hit[:, 0] * d[:, 0] + hit[:, 1] * d[:, 1]) / (d[:, 0] ** 2 + d[:, 1] ** 2)
+    z_cross = hit[:, 2] + t * d[:, 2]
+    np.testing.assert_allclose(z_cross, R - R / (2 * np.sqrt(1 - (h / R) ** 2)), atol=1e-9 * R)
+    # The densest cell lies on the axis, between the marginal crossing and the paraxial focus.
+    co = np.empty(len(cloud.data.vertices) * 3, dtype=np.float32)
+    cloud.data.vertices.foreach_get("co", co)
+    top = co.reshape(-1, 3)[np.argmax(density)]
+    cell = cloud["ffmg_cell_size"]
+    assert np.hypot(top[0], top[1]) < 2 * cell
+    assert R - R / (2 * math.sqrt(1 - (D / 2 / R) ** 2)) - cell < top[2] < R / 2 + cell
+    # The validation summary is stored and tight.
+    import json
+
+    summary = json.loads(cloud["ffmg_validation"])
+    assert summary["max_axial_crossing_error"] < 1e-9 * R
+    # A sample of rays is drawn as edges.
+    rays = [o for o in bpy.data.objects if o.get("ffmg_rays_of") == mirror.name]
+    assert len(rays) == 1 and len(rays[0].data.edges) == 2 * 50
+
+
+def test_cast_rays_in_world_space_of_a_moved_mirror(clean_scene, tmp_path):
+    _settings(clean_scene, 5000, 16)
+    mirror = _add_mirror("PARABOLIC")
+    mirror.matrix_world = Matrix.Translation((1.0, -2.0, 0.5)) @ Matrix.Rotation(0.7, 4, "X")
+    bpy.context.view_layer.update()
+    path = tmp_path / "p.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    M = np.array(mirror.matrix_world)
+    focus = M[:3, :3] @ [0, 0, R / 2] + M[:3, 3]
+    with np.load(path) as z:
+        hit, d = z["hit"], z["direction"]
+    rel = focus - hit
+    dist = np.linalg.norm(rel - np.einsum("ij,ij->i", rel, d)[:, None] * d, axis=1)
+    # Every ray through the world-space focus (to the float32 precision of Blender's matrix).
+    assert dist.max() < 1e-6 * R
+    assert bpy.context.active_object["ffmg_trace_path"] == "analytic"
+
+
+def test_plain_mesh_is_traced_with_interpolated_normals(clean_scene, extension, tmp_path):
+    _settings(clean_scene, 5000, 16)
+    path = tmp_path / "mesh.npz"
+    mirror = _add_mirror()
+    surface = extension.core("mirrors").MirrorSurface("SPHERICAL", R, D)
+    trace_surface = extension.core("optics.trace").trace_surface
+    del mirror["ffmg_mirror"]  # now it is just a mesh
+    for tracer in ("BVH", "NUMPY"):
+        clean_scene.ffmg.mesh_tracer = tracer
+        _activate(mirror)
+        assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+        assert "mesh" in bpy.context.active_object["ffmg_trace_path"]
+        with np.load(path) as z:
+            o, hit, d, valid = z["origin"], z["hit"], z["direction"], z["valid"]
+        # The same rays on the exact sphere (the mirror sits at the origin, unrotated).
+        exact = trace_surface(surface, o, np.tile([0.0, 0.0, -1.0], (len(o), 1)))
+        ok = valid & exact.valid
+        assert ok.mean() > 0.99  # only rays past the polygonal rim miss
+        # Vertices are float32 and faces are chords of the sphere: hits within a face's sagitta.
+        assert np.abs(hit[ok] - exact.hit[ok]).max() < 1e-4
+        cos = np.einsum("ij,ij->i", d[ok], exact.direction[ok])
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.05
+
+
+def test_segment_attribute_reaches_the_records(clean_scene, tmp_path):
+    _settings(clean_scene, 4000, 16)
+    mirror = _add_mirror()
+    del mirror["ffmg_mirror"]
+    mesh = mirror.data
+    centres = np.empty(len(mesh.polygons) * 3, dtype=np.float32)
+    mesh.polygons.foreach_get("center", centres)
+    r = np.hypot(*centres.reshape(-1, 3)[:, :2].T)
+    seg = (r > 0.25).astype(np.int32)
+    attr = mesh.attributes.new("segment", "INT", "FACE")
+    attr.data.foreach_set("value", seg)
+    path = tmp_path / "s.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    with np.load(path) as z:
+        rh = np.hypot(z["hit"][:, 0], z["hit"][:, 1])
+        s = z["segment"]
+    clear = np.abs(rh - 0.25) > 0.02
+    np.testing.assert_array_equal(s[clear], (rh[clear] > 0.25).astype(int))
+
+
+def _count_objects():
+    return len(bpy.data.objects), len(bpy.data.meshes)
+
+
+def test_bad_input_is_refused_and_builds_nothing(clean_scene):
+    _settings(clean_scene, 2000, 16)
+    bpy.ops.object.empty_add()
+    before = _count_objects()
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.ffmg.cast_rays()
+    assert _count_objects() == before
+    # A mesh with no faces.
+    me = bpy.data.meshes.new("pts")
+    me.vertices.add(3)
+    me.vertices.foreach_set("co", [0, 0, 0, 1, 0, 0, 0, 1, 0])
+    obj = bpy.data.objects.new("pts", me)
+    clean_scene.collection.objects.link(obj)
+    _activate(obj)
+    before = _count_objects()
+    with pytest.raises(RuntimeError, match="no faces"):
+        bpy.ops.ffmg.cast_rays()
+    assert _count_objects() == before
+    # A grid too fine for memory, and a ray count beyond it: refused before allocating.
+    _add_mirror()
+    before = _count_objects()
+    clean_scene.ffmg.grid_resolution = 2048
+    clean_scene.ffmg.max_memory_mb = 512
+    with pytest.raises(RuntimeError, match="MiB"):
+        bpy.ops.ffmg.cast_rays()
+    clean_scene.ffmg.grid_resolution = 16
+    clean_scene.ffmg.ray_count = 50_000_000
+    with pytest.raises(RuntimeError, match="MiB"):
+        bpy.ops.ffmg.cast_rays()
+    assert _count_objects() == before
+    # A mirror the light cannot reach: a plain mesh turned edge-on to its own −Z has no footprint.
+    clean_scene.ffmg.ray_count = 1000
+    bpy.ops.mesh.primitive_plane_add()
+    plane = bpy.context.active_object
+    me = plane.data
+    co = np.empty(len(me.vertices) * 3, dtype=np.float32)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    co[:, 2], co[:, 1] = co[:, 1], 0.0  # the XZ plane: no extent across local X–Y
+    me.vertices.foreach_set("co", co.ravel())
+    me.update()
+    before = _count_objects()
+    with pytest.raises(RuntimeError):
+        bpy.ops.ffmg.cast_rays()
+    assert _count_objects() == before
+
+
+def test_detector_spot_and_focus(clean_scene, extension, tmp_path):
+    _settings(clean_scene, 20000, 16)
+    clean_scene.ffmg.sampling = "HEXAPOLAR"
+    mirror = _add_mirror()
+    assert bpy.ops.ffmg.add_detector() == {"FINISHED"}
+    det = bpy.context.active_object
+    assert det["ffmg_detector_of"] == mirror.name
+    np.testing.assert_allclose(np.array(det.matrix_world)[:3, 3], [0, 0, R / 2], atol=1e-6)
+    table = tmp_path / "tf.csv"
+    assert bpy.ops.ffmg.analyze_spot(table_path=str(table)) == {"FINISHED"}
+    assert bpy.context.active_object == det
+    rms0 = det["ffmg_rms_radius"]
+    # RMS at z = R/2 recomputed independently from the exported records.
+    _activate(mirror)
+    path = tmp_path / "r.npz"
+    bpy.ops.ffmg.cast_rays(export_path=str(path))
+    with np.load(path) as z:
+        hit, d = z["hit"], z["direction"]
+    t = (R / 2 - hit[:, 2]) / d[:, 2]
+    x = hit[:, :2] + t[:, None] * d[:, :2]
+    rms = np.sqrt(((x - x.mean(0)) ** 2).sum(1).mean())
+    assert rms0 == pytest.approx(rms, rel=1e-6)
+    assert len(det["ffmg_spot_centroid"]) == 3
+    assert table.read_text().splitlines()[0].startswith("offset,rms_radius")
+    # Best focus: between the marginal crossing and R/2, with a smaller RMS.
+    _activate(det)
+    assert bpy.ops.ffmg.optimize_focus() == {"FINISHED"}
+    z_best = np.array(det.matrix_world)[2, 3]
+    z_marg = R - R / (2 * math.sqrt(1 - (D / 2 / R) ** 2))
+    assert z_marg < z_best < R / 2
+    assert det["ffmg_rms_radius"] < 0.5 * rms0
+    # ... and at the closed-form best focus of a uniformly filled aperture.
+    analytic = extension.core("optics.analytic")
+    surface = extension.core("mirrors").MirrorSurface("SPHERICAL", R, D)
+    z_star, rms_star = analytic.analytic_best_focus(surface)
+    assert z_best == pytest.approx(z_star, abs=2e-4 * R)
+    assert det["ffmg_rms_radius"] == pytest.approx(rms_star, rel=0.03)
+
+
+def test_detector_needs_a_mirror(clean_scene):
+    bpy.ops.object.empty_add()
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.ffmg.add_detector()
+    bpy.ops.mesh.primitive_cube_add()
+    with pytest.raises(RuntimeError, match="not a detector"):
+        bpy.ops.ffmg.analyze_spot()

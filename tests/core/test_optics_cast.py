@@ -1,0 +1,46 @@
+"""The whole pipeline in one call, and its refusals."""
+
+import numpy as np
+import pytest
+
+from ffmg_addon.mirrors import MirrorSurface, mirror_mesh
+from ffmg_addon.optics.cast import cast_mesh, cast_surface
+from ffmg_addon.optics.errors import OpticsError
+from ffmg_addon.optics.params import RayParams
+from ffmg_addon.optics.sources import Source
+
+S = MirrorSurface("SPHERICAL", 2.0, 1.0)
+
+
+def test_cast_surface_and_mesh_agree_in_world_space():
+    M = np.eye(4)
+    M[:3, 3] = [1.0, 2.0, 3.0]
+    p = RayParams(ray_count=20000, grid_resolution=24)
+    a = cast_surface(S, M, p)
+    v, f, vn = mirror_mesh(S, 48)
+    b = cast_mesh(v + M[:3, 3], f, vn, matrix=M, params=p)
+    assert a.stats["hit_fraction"] == 1.0 and b.stats["hit_fraction"] > 0.99
+    assert a.body.floor == 200
+    # The focal region: around (1, 2, 3 + R/2 − LA), in both.
+    for r in (a, b):
+        top = r.body.centers[np.argmax(r.body.density)]
+        assert np.hypot(top[0] - 1, top[1] - 2) < 3 * r.density.grid.cell
+        assert 3.96 < top[2] < 4.01
+    assert abs(len(a.body.density) - len(b.body.density)) < 0.2 * len(a.body.density)
+
+
+def test_extra_sources_and_refusals():
+    p = RayParams(ray_count=5000, grid_resolution=16)
+    r = cast_surface(S, None, p, extra_sources=[Source(1000, 3.0, 0.0)])
+    assert len(r.records) == 6000 and set(np.unique(r.records.source)) == {0, 1}
+    with pytest.raises(OpticsError, match="MiB"):
+        cast_surface(S, None, RayParams(ray_count=50_000_000, max_memory_mb=64))
+    with pytest.raises(OpticsError, match="MiB"):
+        cast_surface(S, None, RayParams(ray_count=1000, grid_resolution=2048, max_memory_mb=256))
+    with pytest.raises(OpticsError, match="sampling"):
+        cast_surface(S, None, RayParams(ray_count=10, sampling="NOPE"))
+    # A mesh the beam cannot hit: its reflecting side faces away (a flat sheet below, beam
+    # along −Z is fine) — here a vertical sheet has no footprint across the axis.
+    v = np.array([[0.0, 0, 0], [0, 1, 0], [0, 1, 1]])
+    with pytest.raises(OpticsError):
+        cast_mesh(v, np.array([[0, 1, 2]]), params=p)
