@@ -3,9 +3,9 @@
 Modules follow the data flow: mirror → rays → grid → cloud → foil → frames → video.
 """
 
-from . import detector, mirror, rays
+from . import detector, mirror, rays, sources
 
-_modules = [mirror, rays, detector]
+_modules = [mirror, sources, rays, detector]
 
 
 def register():

@@ -23,6 +23,7 @@ from ..panels.settings import ray_params
 from .mesh_io import mesh_from_arrays
 from .mirror import mirror_surface_of
 from .rays import MirrorGeometry, is_exact_mirror, link_new_object, make_active, point_cloud_mesh, trace_object
+from .sources import extra_sources
 
 DETECTOR_KEY = "ffmg_detector_of"
 SPOT_KEY = "ffmg_spot_of"
@@ -88,6 +89,15 @@ def _mirror_of(detector):
     if mirror is None:
         raise OpticsError(f"The mirror '{name}' of detector '{detector.name}' no longer exists")
     return mirror
+
+
+def _source_mask(records, source):
+    if source < 0:
+        return None
+    mask = records.source == source
+    if not mask.any():
+        raise OpticsError(f"There is no source {source}: 0 is the on-axis beam, 1… the off-axis sources")
+    return mask
 
 
 def _plane(detector):
@@ -191,6 +201,12 @@ class FFMG_OT_analyze_spot(bpy.types.Operator):
         description="Half-width of the through-focus scan; 0 uses a tenth of the mirror-to-detector distance",
     )
     table_steps: IntProperty(name="Steps", default=41, min=2, max=10000, description="Planes in the scan")
+    source: IntProperty(
+        name="Source",
+        default=-1,
+        min=-1,
+        description="Measure only this source's rays (0 is the on-axis beam, 1… the off-axis sources); −1 uses all",
+    )
 
     @classmethod
     def poll(cls, context):
@@ -200,13 +216,14 @@ class FFMG_OT_analyze_spot(bpy.types.Operator):
         det = context.active_object
         try:
             mirror = _mirror_of(det)
-            records, _, _ = trace_object(context, mirror, ray_params(context.scene))
+            records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
             point, normal = _plane(det)
-            sp = spot(records, point, normal)
+            mask = _source_mask(records, self.source)
+            sp = spot(records, point, normal, mask)
             table = None
             if self.table_path:
                 r = self.table_range or 0.1 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
-                table = through_focus(records, point, normal, np.linspace(-r, r, self.table_steps))
+                table = through_focus(records, point, normal, np.linspace(-r, r, self.table_steps), mask)
                 full = bpy.path.abspath(self.table_path)
                 os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
                 save_through_focus_csv(full, table)
@@ -238,6 +255,12 @@ class FFMG_OT_optimize_focus(bpy.types.Operator):
         description="How far the detector may move either way along its normal; 0 allows half the "
         "mirror-to-detector distance",
     )
+    source: IntProperty(
+        name="Source",
+        default=-1,
+        min=-1,
+        description="Focus only this source's rays (0 is the on-axis beam, 1… the off-axis sources); −1 uses all",
+    )
 
     @classmethod
     def poll(cls, context):
@@ -247,10 +270,10 @@ class FFMG_OT_optimize_focus(bpy.types.Operator):
         det = context.active_object
         try:
             mirror = _mirror_of(det)
-            records, _, _ = trace_object(context, mirror, ray_params(context.scene))
+            records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
             point, normal = _plane(det)
             r = self.search_range or 0.5 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
-            fr = optimize_focus(records, point, normal, (-r, r))
+            fr = optimize_focus(records, point, normal, (-r, r), _source_mask(records, self.source))
         except OpticsError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}

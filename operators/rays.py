@@ -27,6 +27,7 @@ from ..ffmg_addon.optics.trace import similarity_scale, transform_points
 from ..panels.settings import ray_params
 from .mesh_io import mesh_from_arrays
 from .mirror import mirror_surface_of
+from .sources import extra_sources
 
 FOCAL_BODY_KEY = "ffmg_focal_body_of"
 RAYS_KEY = "ffmg_rays_of"
@@ -263,7 +264,7 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         try:
             box = self._box(context)
             t0 = time.perf_counter()
-            records, surface, path = trace_object(context, obj, params)
+            records, surface, path = trace_object(context, obj, params, extra_sources(scene))
             result = cast_records(records, params, box, path, t0)
             summary = validation_summary(records, surface, np.array(obj.matrix_world)) if surface else None
             self._export(records, summary)

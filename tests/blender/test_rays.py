@@ -240,3 +240,81 @@ def test_detector_needs_a_mirror(clean_scene):
     bpy.ops.mesh.primitive_cube_add()
     with pytest.raises(RuntimeError, match="not a detector"):
         bpy.ops.ffmg.analyze_spot()
+
+
+def test_off_axis_sources_and_per_source_spot(clean_scene, tmp_path):
+    _settings(clean_scene, 5000, 16)
+    mirror = _add_mirror("PARABOLIC")
+    assert bpy.ops.ffmg.add_source() == {"FINISHED"}
+    src = clean_scene.ffmg_sources[0]
+    src.field_angle, src.azimuth, src.ray_count = 2.0, 90.0, 3000
+    path = tmp_path / "s.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    with np.load(path) as z:
+        source, o, hit = z["source"], z["origin"], z["hit"]
+    assert (source == 0).sum() == 5000 and (source == 1).sum() == 3000
+    inc = hit[source == 1] - o[source == 1]
+    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
+    a = math.radians(2.0)
+    np.testing.assert_allclose(inc, np.tile([0, -math.sin(a), -math.cos(a)], (3000, 1)), atol=1e-12)
+    _activate(mirror)
+    bpy.ops.ffmg.add_detector()
+    det = bpy.context.active_object
+    # The paraboloid's on-axis spot is a point; the tilted beam's is not (coma).
+    assert bpy.ops.ffmg.analyze_spot(source=0) == {"FINISHED"}
+    assert det["ffmg_rms_radius"] < 1e-6
+    assert bpy.ops.ffmg.analyze_spot(source=1) == {"FINISHED"}
+    assert det["ffmg_rms_radius"] > 1e-4
+    c = det["ffmg_spot_centroid"]
+    # The chief ray off the vertex reaches z = f at y = −f tan 2° ≈ −0.035 (coma moves the centroid a little).
+    assert -0.045 < c[1] < -0.03 and abs(c[0]) < 1e-4
+    with pytest.raises(RuntimeError, match="no source 5"):
+        bpy.ops.ffmg.analyze_spot(source=5)
+    assert bpy.ops.ffmg.remove_source() == {"FINISHED"}
+    assert len(clean_scene.ffmg_sources) == 0
+
+
+class _Layout:
+    """Stands in for a UI layout: accepts every call, returns itself, records labels."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            if name == "label":
+                self.log.append(kwargs.get("text", ""))
+            return self
+
+        return call
+
+    def __setattr__(self, name, value):
+        if name == "log":
+            object.__setattr__(self, name, value)
+
+
+def _draw(panel_cls, context):
+    log = []
+    panel = type("P", (), {"layout": _Layout(log)})()
+    if hasattr(panel_cls, "poll") and not panel_cls.poll(context):
+        return None
+    panel_cls.draw(panel, context)
+    return log
+
+
+def test_panels_draw_the_last_run(clean_scene):
+    _settings(clean_scene, 3000, 16)
+    panels = [getattr(bpy.types, n) for n in ("FFMG_PT_rays", "FFMG_PT_rays_settings", "FFMG_PT_rays_results")]
+    for p in panels:
+        _draw(p, bpy.context)
+    mirror = _add_mirror()
+    bpy.ops.ffmg.cast_rays()
+    log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
+    assert any(line.startswith("Rays traced: 3,000") for line in log)
+    assert any("Traced vs analytical" in line for line in log)
+    _activate(mirror)
+    bpy.ops.ffmg.add_detector()
+    bpy.ops.ffmg.analyze_spot()
+    log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
+    assert any(line.startswith("RMS radius") for line in log)
+    _draw(bpy.types.FFMG_PT_rays_sources, bpy.context)
