@@ -20,7 +20,10 @@ PAPER_PRESET = "Paper (Moriya 2025)"
 
 
 def foil_preset_values():
-    return [f"scene.ffmg.{f.name}" for f in dataclasses.fields(FoilParams)]
+    # Full paths, no preset_defines: Blender 4.3 built with Python 3.13 (Debian) exec()s the
+    # defines into the function's locals, which PEP 667 makes invisible to the eval() of the
+    # values (NameError: 'scene'); newer Blender (4.5) passes an explicit namespace.
+    return [f"bpy.context.scene.ffmg.{f.name}" for f in dataclasses.fields(FoilParams)]
 
 
 class FFMG_MT_foil_presets(bpy.types.Menu):
@@ -45,7 +48,6 @@ class FFMG_OT_add_foil_preset(AddPresetBase, bpy.types.Operator):
     bl_label = "Add Foil Preset"
     preset_menu = "FFMG_MT_foil_presets"
     preset_subdir = PRESET_SUBDIR
-    preset_defines = ["scene = bpy.context.scene"]
     preset_values = foil_preset_values()
 
 
