@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PLATFORM_ZIP = $(firstword $(wildcard dist/ffmg-*-linux_x64.zip))
 
-.PHONY: all venv test lint test-core test-blender test-installed test-blender-real dist dist-linux demo bench clean
+.PHONY: all venv test test-matrix lint test-core test-blender test-installed test-blender-real dist dist-linux demo bench clean
 
 all: test
 
@@ -49,6 +49,10 @@ test-blender-real: dist-linux
 	scripts/real_blender.sh $(abspath $(PLATFORM_ZIP)) $(PYTEST_ARGS)
 
 test: lint test-core test-blender test-installed
+
+# Blender 4.2 LTS and 5.0 (bpy wheels) and the core on numpy 2; environments cached in ~/.cache.
+test-matrix:
+	scripts/test_matrix.sh
 
 dist: $(STAMP)
 	$(PY) scripts/build_dist.py

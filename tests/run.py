@@ -16,7 +16,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def main() -> int:
     argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
-    if not any(not a.startswith("-") for a in argv):
+    # Only a test path replaces the default (not an option's value, as in -k NAME).
+    if not any(not a.startswith("-") and os.path.exists(a.split("::")[0]) for a in argv):
         argv.append(os.path.join(HERE, "blender"))
     # tests/pytest.ini makes tests/ the rootdir (the repository root is the extension package).
     return int(pytest.main(["-c", os.path.join(HERE, "pytest.ini"), "--rootdir", HERE, *argv]))
