@@ -109,7 +109,8 @@ def test_sphere_caustic_from_neighbouring_rays():
     p1, u1, p2, u2 = r.hit[:n], r.direction[:n], r.hit[n:], r.direction[n:]
     # Intersect each pair of neighbouring rays (in the XZ plane).
     A = np.stack([u1[:, [0, 2]], -u2[:, [0, 2]]], axis=2)
-    st = np.linalg.solve(A, (p2 - p1)[:, [0, 2]])
+    # Batched solve of 2×2 systems; the explicit trailing axis keeps numpy 1 and 2 in agreement.
+    st = np.linalg.solve(A, (p2 - p1)[:, [0, 2], None])[..., 0]
     q = p1[:, [0, 2]] + st[:, :1] * u1[:, [0, 2]]
     expect_x = R * np.sin(theta) ** 3
     expect_z = R - R * np.cos(theta) + 0.5 * R * np.cos(theta) * np.cos(2 * theta)
