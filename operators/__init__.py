@@ -3,9 +3,9 @@
 Modules follow the data flow: mirror → rays → grid → cloud → foil → frames → video.
 """
 
-from . import detector, mirror, rays, sources
+from . import detector, mirror, rays, segments, sources
 
-_modules = [mirror, sources, rays, detector]
+_modules = [mirror, segments, sources, rays, detector]
 
 
 def register():

@@ -318,3 +318,27 @@ def test_panels_draw_the_last_run(clean_scene):
     log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
     assert any(line.startswith("RMS radius") for line in log)
     _draw(bpy.types.FFMG_PT_rays_sources, bpy.context)
+
+
+@pytest.mark.parametrize("layout", ["RINGS", "HEX", "ARRAY"])
+def test_segmented_mirror_segments_reach_the_records(clean_scene, tmp_path, layout):
+    _settings(clean_scene, 4000, 16)
+    assert bpy.ops.ffmg.add_segmented_mirror(
+        layout=layout, shape="PARABOLIC", radius_of_curvature=R, aperture=D, rings=3, tile=0.3, count_x=2, count_y=2
+    ) == {"FINISHED"}
+    obj = bpy.context.active_object
+    n_seg = obj["ffmg_segments"]
+    assert n_seg >= 3
+    attr = obj.data.attributes["segment"]
+    assert attr.domain == "FACE" and attr.data_type == "INT"
+    path = tmp_path / "seg.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    with np.load(path) as z:
+        seg, valid = z["segment"], z["valid"]
+    assert set(np.unique(seg[valid])) == set(range(n_seg))
+    assert (seg[~valid] == -1).all()
+    if layout == "RINGS":
+        with np.load(path) as z:
+            r = np.hypot(z["hit"][valid, 0], z["hit"][valid, 1])
+        clear = (np.abs(r - D / 6) > 0.01) & (np.abs(r - D / 3) > 0.01)
+        np.testing.assert_array_equal(seg[valid][clear], np.minimum((r[clear] / (D / 6)).astype(int), 2))
