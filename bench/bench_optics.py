@@ -34,6 +34,50 @@ def best(fn, repeat):
     return min(times), out
 
 
+def operator_bench(a, report):
+    """ffmg.cast_rays end to end (trace + grid + focal body + Blender objects), from the source tree."""
+    import importlib
+    import tempfile
+
+    import bpy
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    link_dir = tempfile.mkdtemp(prefix="ffmg-bench-")
+    os.symlink(root, os.path.join(link_dir, "ffmg"))
+    sys.path.insert(0, link_dir)
+    importlib.import_module("ffmg").register()
+    bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
+    scene = bpy.context.scene
+    scene.ffmg.ray_count = a.rays
+    scene.ffmg.grid_resolution = a.resolution
+    scene.ffmg.draw_ray_count = 0
+    bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=2.0, aperture=1.0, resolution=a.mesh_rings)
+    mirror = bpy.context.active_object
+
+    def cast():
+        bpy.context.view_layer.objects.active = mirror
+        assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
+        return bpy.context.active_object
+
+    t, cloud = best(cast, a.repeat)
+    shape = "×".join(str(int(x)) for x in cloud["ffmg_grid_shape"])
+    report(
+        "cast_rays_operator_analytic",
+        t,
+        extra=f"(trace {cloud['ffmg_trace_seconds']:.3f} s, grid {cloud['ffmg_grid_seconds']:.3f} s, {shape})",
+    )
+    del mirror["ffmg_mirror"]
+    for tracer in ("BVH", "NUMPY"):
+        scene.ffmg.mesh_tracer = tracer
+        t, cloud = best(cast, a.repeat)
+        report(
+            f"cast_rays_operator_{tracer.lower()}",
+            t,
+            extra=f"(trace {cloud['ffmg_trace_seconds']:.3f} s, "
+            f"grid {cloud['ffmg_grid_seconds']:.3f} s; traces every reflected ray again for re-bounces)",
+        )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rays", type=int, default=200_000)
@@ -96,6 +140,7 @@ def main(argv=None):
 
             t, _ = best(loop, a.repeat)
             report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
+            operator_bench(a, report)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(results, fh, indent=2)

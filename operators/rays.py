@@ -25,8 +25,8 @@ from ..ffmg_addon.optics.mesh_trace import MeshTracer, interpolated_normals
 from ..ffmg_addon.optics.records import save_csv, save_npz
 from ..ffmg_addon.optics.trace import similarity_scale, transform_points
 from ..panels.settings import ray_params
-from .mesh_io import mesh_from_arrays
-from .mirror import mirror_surface_of
+from .mesh_io import mesh_from_arrays, vertices_of
+from .mirror import MIRROR_KEY, mirror_surface_of
 from .sources import extra_sources
 
 FOCAL_BODY_KEY = "ffmg_focal_body_of"
@@ -117,12 +117,28 @@ class BVHIntersector:
 
 
 def is_exact_mirror(obj) -> bool:
-    """True when the object can be traced on its stored exact surface."""
-    return (
-        mirror_surface_of(obj) is not None
-        and len(obj.modifiers) == 0
-        and similarity_scale(np.array(obj.matrix_world)) is not None
-    )
+    """True when the object can be traced on its stored exact surface.
+
+    That needs the surface stored by add_mirror, no modifiers, a similarity transform and
+    a mesh still on that surface (a mirror edited since is traced as the mesh it now is).
+    """
+    surface = mirror_surface_of(obj)
+    if surface is None or len(obj.modifiers) or similarity_scale(np.array(obj.matrix_world)) is None:
+        return False
+    try:
+        surface.validate()
+    except MirrorError:
+        return False
+    v = vertices_of(obj.data)
+    if len(v) == 0:
+        return False
+    thickness = float(obj[MIRROR_KEY].get("thickness", 0.0))
+    R = surface.radius_of_curvature
+    with np.errstate(invalid="ignore"):
+        sag = surface.sag(v[:, 0], v[:, 1])
+    tol = 1e-5 * (R + surface.aperture)
+    on = (np.abs(v[:, 2] - sag) < tol) | (np.abs(v[:, 2] - (sag - thickness)) < tol)
+    return bool(np.all(on & surface.inside_aperture(v[:, 0] * (1 - 1e-6), v[:, 1] * (1 - 1e-6))))
 
 
 def trace_object(context, obj, params, extra_sources=()):

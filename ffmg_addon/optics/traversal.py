@@ -98,8 +98,10 @@ def traverse(
         # The grid exit is already in t_end (clip_to_box), so a ray stops when its next wall
         # lies beyond t_end; a wall crossed at the exit by round-off leaves a visit shorter
         # than eps, which is dropped like any other grazing visit.
-        flat = idx @ strides
-        dflat = step * strides
+        # Flat indices in int32 (grids are far below 2³¹ cells): a third faster than int64 here.
+        itype = np.int32 if grid.size < 2**31 else np.int64
+        flat = (idx @ strides).astype(itype)
+        dflat = (step * strides).astype(itype)
         tx, ty, tz = (np.ascontiguousarray(tmax[:, a]) for a in range(3))
         dx, dy, dz = (np.ascontiguousarray(tdelta[:, a]) for a in range(3))
         fx, fy, fz = (np.ascontiguousarray(dflat[:, a]) for a in range(3))

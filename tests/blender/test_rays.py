@@ -342,3 +342,22 @@ def test_segmented_mirror_segments_reach_the_records(clean_scene, tmp_path, layo
             r = np.hypot(z["hit"][valid, 0], z["hit"][valid, 1])
         clear = (np.abs(r - D / 6) > 0.01) & (np.abs(r - D / 3) > 0.01)
         np.testing.assert_array_equal(seg[valid][clear], np.minimum((r[clear] / (D / 6)).astype(int), 2))
+
+
+def test_an_edited_mirror_is_traced_as_the_mesh_it_now_is(clean_scene):
+    _settings(clean_scene, 2000, 16)
+    mirror = _add_mirror()
+    bpy.ops.ffmg.cast_rays()
+    assert bpy.context.active_object["ffmg_trace_path"] == "analytic"
+    co = np.empty(len(mirror.data.vertices) * 3, dtype=np.float32)
+    mirror.data.vertices.foreach_get("co", co)
+    co[2::3] *= 1.5  # deepen it: no longer the stored sphere
+    mirror.data.vertices.foreach_set("co", co)
+    mirror.data.update()
+    _activate(mirror)
+    bpy.ops.ffmg.cast_rays()
+    assert "mesh" in bpy.context.active_object["ffmg_trace_path"]
+    # A thick mirror is still exact (its back is the front moved by the thickness).
+    bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=R, aperture=D, thickness=0.05)
+    bpy.ops.ffmg.cast_rays()
+    assert bpy.context.active_object["ffmg_trace_path"] == "analytic"
