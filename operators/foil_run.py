@@ -1,0 +1,351 @@
+"""``ffmg.run_foil`` and ``ffmg.step_foil``: drive the core's start/step API and key every iteration.
+
+``FoilRun`` does the work and knows nothing of windows: ``begin`` (a new run on a cloud) or
+``resume`` (more iterations on a stored foil), then ``tick`` as often as wanted, then ``finish``,
+which writes the foil (frames, history curves, stored state) and can be called at any iteration:
+a stopped run is as valid and playable as a finished one. The operators run it synchronously
+from scripts and headless (``execute``) and modally from the UI (``invoke``: a window-manager
+timer ticks it, a progress bar and the status bar show the iteration, Esc stops it and keeps
+what was done). Nothing is written to the file before ``finish``, so a refusal leaves no trace.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import bpy
+import numpy as np
+from bpy.props import IntProperty, StringProperty
+
+from ..ffmg_addon.foil import FoilError, initial_stats, start, step
+from ..ffmg_addon.geometry import enclosed, self_intersections
+from ..panels.settings import foil_params
+from . import compat, frames
+from .mesh_io import mesh_from_arrays, world_vertices
+from .store import CLOUD_KEY, HISTORY_FIELDS, TEST_FIELDS, FoilRecord, empty_births, empty_tests, is_foil
+
+MATERIAL_NAME = "FFMG Foil"
+FOIL_COLOR = (0.15, 0.45, 0.9, 0.35)
+# A modal tick computes iterations for about this long before returning to Blender.
+TICK_SECONDS = 0.1
+
+
+def parse_indices(text: str, count: int) -> np.ndarray | None:
+    """'3, 17 42' → array([3, 17, 42]); '' → None. Raises ValueError for bad or out-of-range indices."""
+    parts = text.replace(",", " ").split()
+    if not parts:
+        return None
+    try:
+        idx = np.array([int(p) for p in parts], dtype=np.int64)
+    except ValueError:
+        raise ValueError(f"Test vertices must be vertex indices separated by commas, got {text!r}") from None
+    bad = idx[(idx < 0) | (idx >= count)]
+    if len(bad):
+        raise ValueError(f"Test vertex {int(bad[0])} does not exist: the foil has {count} vertices")
+    return np.unique(idx)
+
+
+def foil_material():
+    mat = bpy.data.materials.get(MATERIAL_NAME)
+    if mat is None:
+        mat = bpy.data.materials.new(MATERIAL_NAME)
+        mat.diffuse_color = FOIL_COLOR
+        mat.use_nodes = True
+        bsdf = mat.node_tree.nodes.get("Principled BSDF")
+        if bsdf is not None:
+            bsdf.inputs["Base Color"].default_value = (*FOIL_COLOR[:3], 1.0)
+            bsdf.inputs["Alpha"].default_value = FOIL_COLOR[3]
+        compat.make_transparent(mat)
+    return mat
+
+
+class FoilRun:
+    """One run of the core, iteration by iteration, written to Blender by ``finish``."""
+
+    def __init__(self, state, points, params, frame_start, cloud_obj=None, record=None):
+        self.state = state
+        self.points = points
+        self.params = params
+        self.frame_start = int(frame_start)
+        self.cloud_obj = cloud_obj
+        self.record = record  # the stored run this continues, or None
+        self.first = state.iteration  # iterations before this run (0 for a new run)
+        self.positions = []  # float32 V×3 per new iteration (world space)
+        self.stats = []
+        self.test_rows = []  # (iteration, vertices, stats)
+        self.seconds = 0.0
+        births = record.births if record is not None else empty_births()
+        self.parents = [births["parents"]]  # parent edges of the vertices added during the contraction
+        self.born = [births["born"]]
+        self._faces = state.faces
+        self._nv = len(state.vertices)
+
+    # -- construction
+    @classmethod
+    def begin(cls, scene, cloud_obj, params=None, test_vertices: str = ""):
+        """A new run on the vertices of ``cloud_obj`` (world space). Raises FoilError/ValueError."""
+        if cloud_obj is None:
+            raise FoilError("Select the point cloud to wrap: there is no active object")
+        if cloud_obj.type != "MESH":
+            raise FoilError(f"'{cloud_obj.name}' is a {cloud_obj.type.lower()}, not a mesh: the cloud must be a mesh")
+        params = foil_params(scene) if params is None else params
+        if cloud_obj.mode == "EDIT":
+            cloud_obj.update_from_editmode()
+        points = world_vertices(cloud_obj)
+        t0 = time.perf_counter()
+        tv = None
+        if test_vertices.strip():
+            tv = parse_indices(test_vertices, 1 << 62)
+        state = start(points, params, test_vertices=tv)
+        if tv is not None and len(tv) and tv.max() >= len(state.vertices):
+            raise ValueError(f"Test vertex {int(tv.max())} does not exist: the foil has {len(state.vertices)} vertices")
+        run = cls(state, points, params, scene.frame_start, cloud_obj=cloud_obj)
+        run._collect(0, state.to_cloud(), initial_stats(state, points, params), new=True)
+        run.seconds += time.perf_counter() - t0
+        return run
+
+    @classmethod
+    def resume(cls, foil_obj, params, iterations: int, test_vertices=None):
+        """``iterations`` more iterations on a stored foil with ``params`` (the current settings)."""
+        record = FoilRecord.load(foil_obj) if foil_obj is not None else None
+        if record is None:
+            raise FoilError("The active object is not a foil made by FFMG: run the foil first")
+        if iterations < 1:
+            raise ValueError("Step at least one iteration")
+        state = record.state
+        if len(state.vertices) != len(foil_obj.data.vertices):
+            raise FoilError("The foil's mesh was edited (its vertex count changed): it cannot be continued")
+        if test_vertices is not None:
+            state.test_vertices = np.asarray(test_vertices, dtype=np.int64)
+        # "Advance by N": the iteration limit becomes the current iteration + N, and a converged
+        # foil is allowed to move again (the settings, e.g. the pressure, may have changed).
+        params = dataclasses.replace(params, deformation_max_iterations=state.iteration + iterations)
+        state.converged = False
+        return cls(state, record.cloud, params, record.frame_start, record=record)
+
+    # -- running
+    def _collect(self, k, vertices, stats, new=False):
+        if not new:
+            self.positions.append(np.asarray(vertices, dtype=np.float32))
+        else:
+            self.hull = np.asarray(vertices, dtype=np.float32)
+        self.stats.append(stats)
+        self.test_rows.append((k, self.state.test_vertices.copy(), stats))
+
+    def _on_iteration(self, k, vertices, stats):
+        if len(vertices) != self._nv:  # the core split edges: record the new vertices' parents
+            faces = self.state.faces
+            self.parents.append(frames.infer_parents(self._faces, faces, self._nv, len(vertices)))
+            self.born.append(np.full(len(vertices) - self._nv, k, dtype=np.int64))
+            self._faces, self._nv = faces, len(vertices)
+        self._collect(k, vertices, stats)
+
+    @property
+    def limit(self) -> int:
+        return self.params.deformation_max_iterations
+
+    @property
+    def done(self) -> bool:
+        return self.state.converged or self.state.iteration >= self.limit
+
+    @property
+    def iteration(self) -> int:
+        return self.state.iteration
+
+    def tick(self, n: int | None = None, seconds: float | None = None) -> bool:
+        """Run n iterations (None: to the end), or iterations for about ``seconds``. True when done."""
+        t0 = time.perf_counter()
+        if seconds is None:
+            step(self.state, self.points, self.params, n=n, on_iteration=self._on_iteration)
+        else:
+            while not self.done and time.perf_counter() - t0 < seconds:
+                step(self.state, self.points, self.params, n=1, on_iteration=self._on_iteration)
+        self.seconds += time.perf_counter() - t0
+        return self.done
+
+    # -- writing
+    def _history(self) -> dict:
+        new = {name: np.array([s.get(name, np.nan) for s in self.stats], dtype=np.float64) for name in HISTORY_FIELDS}
+        if self.record is None:
+            return new
+        return {k: np.concatenate([np.asarray(self.record.history.get(k, ())), new[k]]) for k in HISTORY_FIELDS}
+
+    def _tests(self) -> dict:
+        old = self.record.tests if self.record is not None else empty_tests()
+        parts = {k: [np.asarray(old[k]).reshape(-1, 3) if k in TEST_FIELDS else np.asarray(old[k])] for k in old}
+        for k, verts, stats in self.test_rows:
+            parts["iteration"].append(np.full(len(verts), k))
+            parts["vertex"].append(verts)
+            for name in TEST_FIELDS:
+                parts[name].append(np.asarray(stats.get(f"test_{name}", np.zeros((len(verts), 3)))).reshape(-1, 3))
+        return {k: np.concatenate(v) for k, v in parts.items()}
+
+    def finish(self, context, foil_obj=None):
+        """Write the foil: a new object for a new run, or frames appended to ``foil_obj``."""
+        t0 = time.perf_counter()
+        faces = self.state.faces
+        nv = len(self.state.vertices)
+        births = {"parents": np.concatenate(self.parents), "born": np.concatenate(self.born)}
+
+        def full(x):
+            return frames.expand(x, births["parents"], births["born"], nv)
+
+        new_frames = [full(x) for x in self.positions]
+        if self.record is None:
+            mesh = mesh_from_arrays(f"{self.cloud_obj.name} Foil", full(self.hull), faces)
+            mesh.materials.append(foil_material())
+            foil_obj = bpy.data.objects.new(mesh.name, mesh)
+            collection = getattr(context, "collection", None) or context.scene.collection
+            collection.objects.link(foil_obj)
+            foil_obj[CLOUD_KEY] = self.cloud_obj
+            foil_obj.show_wire = True
+            for other in context.view_layer.objects:
+                other.select_set(False)
+            foil_obj.select_set(True)
+            context.view_layer.objects.active = foil_obj
+        elif len(foil_obj.data.vertices) != nv:  # this step split edges: re-mesh, re-key the old frames
+            old = [full(frames.iteration_positions(foil_obj, k)) for k in range(frames.frame_count(foil_obj))]
+            frames.rebuild(foil_obj, faces, old, self.frame_start)
+        frames.append_frames(foil_obj, new_frames, self.frame_start)
+        history = self._history()
+        frames.key_history(foil_obj, history, self.frame_start)
+        FoilRecord(self.state, self.points, history, self._tests(), self.frame_start, births).save(foil_obj)
+        final = self.state.to_cloud()
+        inside = enclosed(final, self.state.faces, self.points)
+        foil_obj["ffmg_iterations"] = int(self.state.iteration)
+        foil_obj["ffmg_enclosed_fraction"] = float(inside.mean())
+        foil_obj["ffmg_self_intersections"] = int(len(self_intersections(final, self.state.faces)))
+        foil_obj["ffmg_converged"] = bool(self.state.converged)
+        context.scene.frame_end = self.frame_start + self.state.iteration
+        context.scene.frame_set(context.scene.frame_end)  # show the result
+        self.write_seconds = time.perf_counter() - t0
+        return foil_obj
+
+    def summary(self, foil_obj, stopped: bool) -> str:
+        k = self.state.iteration
+        how = "stopped" if stopped else "converged" if self.state.converged else "reached the iteration limit"
+        return (
+            f"Foil {how} at iteration {k} (frames {self.frame_start}–{self.frame_start + k}); "
+            f"enclosed {100 * foil_obj['ffmg_enclosed_fraction']:.2f}% of the points, "
+            f"{foil_obj['ffmg_self_intersections']} self-intersections"
+        )
+
+
+class _FoilModal:
+    """Shared modal driving of a FoilRun: a timer ticks it, Esc stops it keeping what was done."""
+
+    def _prepare(self, context):  # -> FoilRun; raise FoilError/ValueError to refuse
+        raise NotImplementedError
+
+    def _target(self, context):  # the foil to append to (None for a new run)
+        return None
+
+    def execute(self, context):
+        try:
+            run = self._prepare(context)
+            run.tick(None)
+            foil = run.finish(context, self._target(context))
+        except (FoilError, ValueError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        self.report({"INFO"}, run.summary(foil, stopped=False))
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        if context.window is None:  # headless: no event loop to drive a modal operator
+            return self.execute(context)
+        try:
+            self._run = self._prepare(context)
+        except (FoilError, ValueError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.progress_begin(self._run.iteration, max(self._run.limit, self._run.iteration + 1))
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context, stopped: bool):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        compat.set_status_text(context, None)
+        run = self._run
+        foil = run.finish(context, self._target(context))
+        if stopped:
+            self.report({"WARNING"}, run.summary(foil, stopped=True) + ": the foil is kept and plays back")
+        else:
+            self.report({"INFO"}, run.summary(foil, stopped=False))
+        return {"FINISHED"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            return self._end(context, stopped=True)
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        run = self._run
+        try:
+            done = run.tick(seconds=TICK_SECONDS)
+        except (FoilError, ValueError) as err:  # the iterations before the error stay valid
+            self.report({"ERROR"}, str(err))
+            return self._end(context, stopped=True)
+        context.window_manager.progress_update(run.iteration)
+        compat.set_status_text(context, f"FFMG foil: iteration {run.iteration} / {run.limit} (Esc stops)")
+        return self._end(context, stopped=False) if done else {"RUNNING_MODAL"}
+
+
+class FFMG_OT_run_foil(_FoilModal, bpy.types.Operator):
+    """Wrap the active mesh's vertices (world space) with the flexible foil, keying every iteration as a frame"""
+
+    bl_idname = "ffmg.run_foil"
+    bl_label = "Run Foil"
+    bl_options = {"REGISTER", "UNDO"}
+
+    test_vertices: StringProperty(
+        name="Test Vertices",
+        default="",
+        description="Foil vertex indices whose forces are recorded each iteration (comma separated); empty: "
+        "the settings' test vertex count, spread over the foil",
+    )
+
+    def _prepare(self, context):
+        return FoilRun.begin(context.scene, context.active_object, test_vertices=self.test_vertices)
+
+
+class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
+    """Advance the active foil from its stored state with the current settings, appending frames"""
+
+    bl_idname = "ffmg.step_foil"
+    bl_label = "Step Foil"
+    bl_options = {"REGISTER", "UNDO"}
+
+    iterations: IntProperty(name="Iterations", default=10, min=1, soft_max=200, description="Iterations to add")
+    test_vertices: StringProperty(
+        name="Test Vertices",
+        default="",
+        description="Foil vertex indices whose forces are recorded from now on (comma separated); empty: the "
+        "foil's selected vertices if any, else the ones recorded so far",
+    )
+
+    def _target(self, context):
+        return context.active_object
+
+    def _prepare(self, context):
+        foil = context.active_object
+        if not is_foil(foil):
+            raise FoilError("The active object is not a foil made by FFMG: run the foil first")
+        if foil.mode != "OBJECT":
+            raise FoilError("Leave edit mode before stepping the foil")
+        nv = len(foil.data.vertices)
+        tv = parse_indices(self.test_vertices, nv)
+        if tv is None:
+            sel = np.zeros(nv, dtype=bool)
+            foil.data.vertices.foreach_get("select", sel)
+            if 0 < sel.sum() < nv:
+                tv = np.flatnonzero(sel)
+        return FoilRun.resume(foil, foil_params(context.scene), self.iterations, tv)
+
+
+_classes = (FFMG_OT_run_foil, FFMG_OT_step_foil)
+register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -1,0 +1,169 @@
+"""Iterations as animation frames: absolute shape keys driven by ``eval_time``.
+
+Iteration k is the shape key "Iteration k" (k = 0 is the basis: the refined hull) and the key's
+``eval_time`` is keyed to that key block's position at frame ``frame_start + k``, with linear
+interpolation, so every integer frame shows exactly one iteration and the last frame holds the
+result. Chosen by measurement (``bench/bench_frames.py``, 40,000 vertices × 200 iterations):
+absolute keys and relative keys (each driven 0/1 by its own constant curve) cost the same to
+write (about 0.06 s, a few foreach_set calls per key), but absolute keys play back about ten
+times faster, since Blender blends two key blocks per frame instead of walking 200 curves and
+key values.
+
+Topology: the core also refines during the contraction (contact refinement splits edges, and
+appends each new vertex at its edge's midpoint). Every frame is keyed on the final topology:
+in the iterations before a vertex existed, it sits at the midpoint of its parent edge as that
+edge was then (recursively, parents first), so the earlier surfaces are unchanged as sets and
+a vertex is exactly where it was born at its birth frame. The core does not report parentage;
+``infer_parents`` recovers it exactly from the faces before and after the split (the split edge
+disappears and its midpoint is the new vertex adjacent to both ends). When a step adds vertices
+to a stored foil, ``rebuild`` re-meshes it and re-keys the earlier frames the same way.
+
+The per-iteration history is keyed on the object's custom properties (one key per
+iteration) so the Graph Editor plots it.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from . import compat
+
+EVAL_TIME = "eval_time"
+# history name → custom property keyed on the foil
+CURVE_PROPERTIES = {
+    "volume": "ffmg_volume",
+    "area": "ffmg_area",
+    "mean_nn_distance": "ffmg_mean_nn_distance",
+    "max_displacement": "ffmg_max_displacement",
+    "n_fixed": "ffmg_fixed_vertices",
+}
+
+
+def _edge_keys(faces, n):
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e[:, 0] * n + e[:, 1])
+
+
+def infer_parents(old_faces, new_faces, n_old: int, n_new: int) -> np.ndarray:
+    """(n_new − n_old)×2 parent edges of the vertices n_old.. added by splitting edges of old_faces.
+
+    The parent edge of a new vertex m is the old edge that no longer exists and whose two ends
+    are both adjacent to m. Raises ValueError when the change is not a set of edge splits."""
+    n = np.int64(n_new)
+    removed = np.setdiff1d(_edge_keys(old_faces, n), _edge_keys(new_faces, n))
+    ra, rb = removed // n, removed % n
+    new_keys = _edge_keys(new_faces, n)
+    lo, hi = new_keys // n, new_keys % n
+    spoke = hi >= n_old  # edges (old or new vertex, new vertex m)
+    other, m = lo[spoke], hi[spoke]
+    order = np.argsort(other, kind="stable")
+    other, m = other[order], m[order]
+    begin, end = np.searchsorted(other, ra), np.searchsorted(other, ra, side="right")
+    count = end - begin
+    owner = np.repeat(np.arange(len(ra)), count)
+    cand = m[np.arange(count.sum()) + np.repeat(begin - np.concatenate([[0], np.cumsum(count)[:-1]]), count)]
+    lo_b, hi_b = np.minimum(rb[owner], cand), np.maximum(rb[owner], cand)
+    ok = np.isin(lo_b * n + hi_b, new_keys)
+    parents = np.full((n_new - n_old, 2), -1, dtype=np.int64)
+    parents[cand[ok] - n_old] = np.column_stack([ra[owner[ok]], rb[owner[ok]]])
+    if (parents < 0).any():
+        raise ValueError("The core changed the foil's topology in a way other than edge splits")
+    return parents
+
+
+def expand(positions, parents, born, n_final: int) -> np.ndarray:
+    """An iteration's positions (n×3) on the final topology: vertices born later sit at their parent
+    edge's midpoint. parents (B×2) and born (B) describe vertices n_final − B .. n_final − 1."""
+    positions = np.asarray(positions, dtype=np.float32)
+    n = len(positions)
+    if n == n_final:
+        return positions
+    out = np.empty((n_final, 3), dtype=np.float32)
+    out[:n] = positions
+    first = n_final - len(parents)
+    idx = np.arange(n, n_final)
+    rounds = born[idx - first]
+    cuts = np.flatnonzero(np.diff(rounds)) + 1
+    for group in np.split(idx, cuts):  # a round's parents are all older than the round
+        p = parents[group - first]
+        out[group] = 0.5 * (out[p[:, 0]] + out[p[:, 1]])
+    return out
+
+
+def rebuild(obj, faces, positions, frame_start: int) -> None:
+    """Replace the foil's mesh by one on ``faces`` keyed with ``positions`` (all iterations, final topology)."""
+    from .mesh_io import mesh_from_arrays
+
+    old = obj.data
+    keys = old.shape_keys
+    old_action = keys.animation_data.action if keys is not None and keys.animation_data else None
+    mesh = mesh_from_arrays(old.name, positions[0], faces)
+    for mat in old.materials:
+        mesh.materials.append(mat)
+    obj.data = mesh
+    name = old.name
+    bpy.data.meshes.remove(old)
+    mesh.name = name
+    if old_action is not None and old_action.users == 0:
+        bpy.data.actions.remove(old_action)
+    append_frames(obj, positions[1:], frame_start)
+
+
+def key_name(k: int) -> str:
+    return f"Iteration {k}"
+
+
+def frame_count(obj) -> int:
+    """Number of keyed iterations (key blocks) on the foil."""
+    keys = obj.data.shape_keys
+    return len(keys.key_blocks) if keys is not None else 0
+
+
+def append_frames(obj, positions, frame_start: int) -> None:
+    """Add one absolute shape key per array in ``positions`` (each V×3, object space) after the
+    existing ones, and key ``eval_time`` so key k shows at ``frame_start + k``."""
+    mesh = obj.data
+    nv = len(mesh.vertices)
+    if mesh.shape_keys is None:
+        basis = obj.shape_key_add(name=key_name(0), from_mix=False)
+        mesh.shape_keys.use_relative = False
+        basis.interpolation = "KEY_LINEAR"
+    blocks = mesh.shape_keys.key_blocks
+    for x in positions:
+        x = np.asarray(x)
+        if x.shape != (nv, 3):
+            raise ValueError(
+                f"An iteration has {x.shape[0]} vertices but the foil has {nv}: the core changed the topology"
+            )
+        block = obj.shape_key_add(name=key_name(len(blocks)), from_mix=False)
+        block.interpolation = "KEY_LINEAR"
+        compat.set_shape_key_positions(block, x)
+    key_eval_time(obj, frame_start)
+
+
+def key_eval_time(obj, frame_start: int) -> None:
+    keys = obj.data.shape_keys
+    positions = np.array([b.frame for b in keys.key_blocks], dtype=np.float64)
+    frames = frame_start + np.arange(len(positions))
+    keys.eval_time = float(positions[-1])
+    curve = compat.ensure_fcurve(keys, EVAL_TIME, action_name=f"{obj.name} Frames")
+    compat.set_keys(curve, frames, positions, "LINEAR")
+
+
+def key_history(obj, history: dict, frame_start: int) -> None:
+    """One key per iteration on each custom property of CURVE_PROPERTIES (values of iterations 0..K)."""
+    for name, prop in CURVE_PROPERTIES.items():
+        values = np.asarray(history.get(name, ()), dtype=np.float64)
+        if values.size == 0:
+            continue
+        obj[prop] = int(values[-1]) if name == "n_fixed" else float(values[-1])
+        curve = compat.ensure_fcurve(obj, f'["{prop}"]', action_name=f"{obj.name} History")
+        compat.set_keys(curve, frame_start + np.arange(len(values)), values, "LINEAR")
+
+
+def iteration_positions(obj, k: int) -> np.ndarray:
+    """The stored positions of iteration k (object space, float32)."""
+    return compat.shape_key_positions(obj.data.shape_keys.key_blocks[k])

@@ -1,0 +1,374 @@
+"""The foil in Blender: run_foil, step_foil, frames, history curves, diagnostics, validate_foil, render_video.
+
+Every check compares against something computed independently in the test: the core's own
+on_iteration positions, bmesh volumes, a winding number and BVH overlaps written here, the MP4's
+sample table.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib
+import os
+import struct
+
+import bmesh  # conftest imported bpy first
+import bpy
+import numpy as np
+import pytest
+from mathutils.bvhtree import BVHTree
+
+ITERATIONS = 15
+
+
+def _ops(extension, name):
+    return importlib.import_module(f"{extension.module_name}.operators.{name}")
+
+
+def _settings(scene, iterations=ITERATIONS):
+    s = scene.ffmg
+    s.subdivision_level = 1
+    s.deformation_max_iterations = iterations
+
+
+def _cloud(scene, points, name="Cloud"):
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(points))
+    mesh.vertices.foreach_set("co", np.asarray(points, dtype=np.float32).ravel())
+    obj = bpy.data.objects.new(name, mesh)
+    scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def _world(obj):
+    """The cloud object's vertices in world space, as Blender stores them (float32 local coordinates)."""
+    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    m = np.array(obj.matrix_world)
+    return co.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def _blob(n=160, seed=1):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3)) * [1.0, 1.6, 0.6]
+    p[: n // 4, 2] -= 1.2 * np.abs(p[: n // 4, 0])  # a dent, so the foil has something to follow
+    return p
+
+
+def _core_run(extension, scene, points, iterations=ITERATIONS):
+    """The core's positions per iteration (world = cloud coordinates), captured by its own callback."""
+    foil = extension.core("foil")
+    params = _ops(extension, "foil_run").foil_params(scene)
+    params = dataclasses.replace(params, deformation_max_iterations=iterations)
+    captured = {}
+
+    def cb(k, x, stats):
+        captured[k] = (np.array(x), stats["volume"])
+
+    result = foil.wrap(points, params, on_iteration=cb)
+    return captured, result
+
+
+def _evaluated(obj):
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(dg)
+    mesh = ev.to_mesh()
+    try:
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        bm = bmesh.new()
+        bm.from_mesh(mesh)
+        vol = bm.calc_volume(signed=True)
+        bm.free()
+    finally:
+        ev.to_mesh_clear()
+    m = np.array(obj.matrix_world)
+    return co.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3], vol
+
+
+def _check_frames(scene, foil, captured, frame_start, upto=None):
+    for k, (x, _) in sorted(captured.items()):
+        if upto is not None and k > upto:
+            break
+        scene.frame_set(frame_start + k)
+        got, _ = _evaluated(foil)
+        assert len(got) >= len(x)
+        np.testing.assert_allclose(got[: len(x)], x, atol=2e-5 * (1 + np.abs(x).max()), err_msg=f"iteration {k}")
+
+
+@pytest.fixture
+def run(extension, clean_scene):
+    scene = clean_scene
+    _settings(scene)
+    scene.frame_start = 5
+    points = _blob() + [2.0, -1.0, 0.5]
+    cloud = _cloud(scene, points)
+    cloud.location = (0.5, 0.0, -0.25)  # the cloud is taken in world space
+    bpy.context.view_layer.update()
+    world = _world(cloud)
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    return scene, cloud, foil, world
+
+
+def test_run_foil_keys_every_iteration(extension, run):
+    scene, cloud, foil, world = run
+    assert foil is not cloud and foil.type == "MESH"
+    assert np.allclose(np.array(foil.matrix_world), np.eye(4))
+    assert foil.data.materials[0].diffuse_color[3] < 1.0
+    captured, result = _core_run(extension, scene, world)
+    k_last = result.iterations
+    assert foil["ffmg_iterations"] == k_last
+    assert scene.frame_end == 5 + k_last
+    assert len(foil.data.shape_keys.key_blocks) == k_last + 1
+    assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
+    assert foil["ffmg_cloud"] == cloud
+    assert len(foil.data.vertices) == len(result.vertices)
+    _check_frames(scene, foil, captured, 5)
+    scene.frame_set(scene.frame_end + 10)  # after the range: the result holds
+    got, _ = _evaluated(foil)
+    np.testing.assert_allclose(got, result.vertices, atol=1e-4)
+
+
+def test_history_curves_agree_with_mesh_volume(extension, run):
+    scene, _, foil, _ = run
+    compat = _ops(extension, "compat")
+    k_last = foil["ffmg_iterations"]
+    for prop in ("ffmg_volume", "ffmg_area", "ffmg_mean_nn_distance", "ffmg_max_displacement", "ffmg_fixed_vertices"):
+        curve = compat.find_fcurve(foil, f'["{prop}"]')
+        assert curve is not None, prop
+        keys = compat.keys_of(curve)
+        assert len(keys) == k_last + 1, prop
+        np.testing.assert_array_equal(keys[:, 0], 5 + np.arange(k_last + 1))
+    keys = compat.keys_of(compat.find_fcurve(foil, '["ffmg_volume"]'))
+    for frame, value in keys:
+        scene.frame_set(int(frame))
+        _, vol = _evaluated(foil)
+        assert vol == pytest.approx(value, rel=1e-4), frame
+        assert foil["ffmg_volume"] == pytest.approx(value, rel=1e-6)  # the curve drives the property
+    assert keys[-1, 1] < keys[0, 1]  # the foil contracted
+
+
+def test_save_reload_and_step(extension, run, tmp_path):
+    scene, cloud, foil, world = run
+    name = foil.name
+    captured, result = _core_run(extension, scene, world)
+    path = str(tmp_path / "foil.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    foil = bpy.data.objects[name]
+    _check_frames(scene, foil, captured, 5)
+    # step after reload: continues from the stored state with the current settings
+    core = extension.core("foil")
+    state = core.FoilState.from_dict(result.state.to_dict())
+    scene.ffmg.pressure_scaling_factor = 14.0  # pressure may change between steps
+    params = dataclasses.replace(
+        _ops(extension, "foil_run").foil_params(scene), deformation_max_iterations=ITERATIONS + 4
+    )
+    more = {}
+    core.step(state, world, params, n=4, on_iteration=lambda k, x, s: more.__setitem__(k, (np.array(x), s["volume"])))
+    bpy.context.view_layer.objects.active = foil
+    assert bpy.ops.ffmg.step_foil(iterations=4) == {"FINISHED"}
+    foil = bpy.context.active_object
+    assert foil.name == name
+    k_last = result.iterations + 4
+    assert foil["ffmg_iterations"] == k_last and scene.frame_end == 5 + k_last
+    assert len(foil.data.shape_keys.key_blocks) == k_last + 1
+    _check_frames(scene, foil, {**captured, **more}, 5)
+    compat = _ops(extension, "compat")
+    assert len(compat.keys_of(compat.find_fcurve(foil, '["ffmg_volume"]'))) == k_last + 1
+    # and once more in the same session (iteration 20 refines: the foil is re-meshed and the old
+    # frames re-keyed on the new topology), then save/reload again
+    nv = len(foil.data.vertices)
+    assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}
+    assert foil["ffmg_iterations"] == k_last + 2
+    print("vertices before/after the second step:", nv, len(foil.data.vertices))
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    foil = bpy.data.objects[name]
+    _check_frames(bpy.context.scene, foil, {**captured, **more}, 5)
+    assert len(foil.data.shape_keys.key_blocks) == k_last + 3
+
+
+def test_cancelled_modal_run_leaves_a_valid_foil(extension, clean_scene):
+    scene = clean_scene
+    _settings(scene, iterations=40)
+    cloud = _cloud(scene, _blob(seed=3))
+    points = _world(cloud)
+    foil_run = _ops(extension, "foil_run")
+    run = foil_run.FoilRun.begin(scene, cloud)
+    assert not run.tick(2)  # two timer ticks of the modal operator...
+    assert not run.tick(1)
+    foil = run.finish(bpy.context)  # ...then Esc
+    assert run.iteration == 3 and foil["ffmg_iterations"] == 3
+    assert bpy.context.active_object == foil and scene.frame_end == scene.frame_start + 3
+    captured, _ = _core_run(extension, scene, points, iterations=3)
+    _check_frames(scene, foil, captured, scene.frame_start)
+    assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
+    # a stopped foil continues like any other
+    assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}
+    assert foil["ffmg_iterations"] == 5
+
+
+def _winding(vertices, faces, points):
+    """Generalized winding number, brute force (Van Oosterom–Strackee solid angles)."""
+    a, b, c = (vertices[faces[:, i]][None] - points[:, None] for i in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+    den = la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc + np.einsum("pfi,pfi->pf", b, c) * la
+    den += np.einsum("pfi,pfi->pf", c, a) * lb
+    return (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
+
+
+def _faces(mesh):
+    mesh.calc_loop_triangles()
+    t = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", t)
+    return t.reshape(-1, 3)
+
+
+def test_validate_foil_agrees_with_independent_checks(extension, run):
+    scene, cloud, foil, world = run
+    faces = _faces(foil.data)
+    # on the final frame
+    assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+    assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
+    attr = foil.data.color_attributes["ffmg_curvature"]
+    assert attr.domain == "POINT" and len(attr.data) == len(foil.data.vertices)
+    # move the cloud so part of it pokes out; the foil must see it (its cloud object, now)
+    cloud.location.x += 1.5
+    bpy.context.view_layer.update()
+    scene.frame_set(scene.frame_start + 6)
+    verts, _ = _evaluated(foil)
+    pts = _world(cloud)
+    w = _winding(verts, faces, pts)
+    on_vertex = np.min(np.linalg.norm(pts[:, None] - verts[None], axis=2), axis=1) < 1e-5
+    expected = float(((w > 0.5) | on_vertex).mean())
+    assert 0.2 < expected < 0.95
+    assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+    assert foil["ffmg_enclosed_fraction"] == pytest.approx(expected, abs=1.5 / len(pts))
+    # a fold: push a vertex through the foil; compare with BVH overlaps sharing no vertex
+    keys = foil.data.shape_keys.key_blocks
+    last = keys[len(keys) - 1]
+    co = np.empty(len(last.data) * 3, dtype=np.float32)
+    last.data.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    centre = co.mean(axis=0)
+    v = int(np.argmax(np.linalg.norm(co - centre, axis=1)))
+    co[v] = centre - 1.5 * (co[v] - centre)
+    last.data.foreach_set("co", co.ravel())
+    foil.data.update()
+    scene.frame_set(scene.frame_end)
+    verts, _ = _evaluated(foil)
+    tree = BVHTree.FromPolygons(verts.tolist(), faces.tolist(), all_triangles=True, epsilon=0.0)
+    pairs = [(i, j) for i, j in tree.overlap(tree) if i < j and not set(faces[i]) & set(faces[j])]
+    assert len(pairs) > 0
+    assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+    assert foil["ffmg_self_intersections"] == len(pairs)
+
+
+def test_export_diagnostics(extension, run, tmp_path):
+    scene, _, foil, _ = run
+    k_last = foil["ffmg_iterations"]
+    path = str(tmp_path / "diag.csv")
+    assert bpy.ops.ffmg.export_diagnostics(filepath=path) == {"FINISHED"}
+    rows = list(csv.DictReader(open(path)))
+    assert len(rows) == k_last + 1
+    compat = _ops(extension, "compat")
+    vol = compat.keys_of(compat.find_fcurve(foil, '["ffmg_volume"]'))[:, 1]
+    np.testing.assert_allclose([float(r["volume"]) for r in rows], vol, rtol=1e-6)
+    assert [int(r["frame"]) for r in rows] == list(range(5, 5 + k_last + 1))
+    forces = list(csv.DictReader(open(str(tmp_path / "diag_forces.csv"))))
+    n_test = scene.ffmg.test_vertex_count
+    assert len(forces) == (k_last + 1) * n_test
+    for r in forces[n_test:]:  # total = pressure + elastic, per component
+        for axis in "xyz":
+            total = float(r[f"pressure_{axis}"]) + float(r[f"elastic_{axis}"])
+            assert float(r[f"total_{axis}"]) == pytest.approx(total, abs=1e-9 + 1e-9 * abs(total))
+    assert any(float(r["pressure_x"]) != 0 for r in forces)
+    # test vertices picked by selection, then stepped
+    sel = np.zeros(len(foil.data.vertices), dtype=bool)
+    sel[[2, 7]] = True
+    foil.data.vertices.foreach_set("select", sel)
+    assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}
+    assert bpy.ops.ffmg.export_diagnostics(filepath=path) == {"FINISHED"}
+    forces = list(csv.DictReader(open(str(tmp_path / "diag_forces.csv"))))
+    late = [r for r in forces if int(r["iteration"]) > k_last]
+    assert sorted({int(r["vertex"]) for r in late}) == [2, 7] and len(late) == 4
+
+
+def _mp4_frames(path):
+    """Video samples in an MP4: the sum of the 'stts' sample counts."""
+    data = open(path, "rb").read()
+    i = data.find(b"stts")
+    assert i > 0, "no stts box"
+    (entries,) = struct.unpack(">I", data[i + 8 : i + 12])
+    return sum(struct.unpack(">I", data[i + 12 + 8 * e : i + 16 + 8 * e])[0] for e in range(entries))
+
+
+def test_render_video_one_frame_per_iteration(extension, clean_scene, tmp_path):
+    scene = clean_scene
+    _settings(scene, iterations=6)
+    _cloud(scene, _blob(80, seed=5))
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    path = str(tmp_path / "foil.mp4")
+    n_before = len(bpy.data.objects)
+    result = bpy.ops.ffmg.render_video(filepath=path, resolution_x=32, resolution_y=24, fps=12)
+    assert result == {"FINISHED"}
+    assert os.path.getsize(path) > 0
+    assert _mp4_frames(path) == foil["ffmg_iterations"] + 1
+    assert scene.camera is not None and scene.render.fps == 12
+    assert any(o.type == "LIGHT" for o in scene.objects)
+    assert len(bpy.data.objects) == n_before + 3  # camera, light, wireframe
+    assert bpy.data.objects["Cloud"].modifiers.get("FFMG Points") is not None
+
+
+def _bad_cloud(kind, scene):
+    if kind == "none":
+        bpy.context.view_layer.objects.active = None
+    elif kind == "not a mesh":
+        obj = bpy.data.objects.new("Empty", None)
+        scene.collection.objects.link(obj)
+        bpy.context.view_layer.objects.active = obj
+    elif kind == "empty":
+        _cloud(scene, np.zeros((0, 3)))
+    elif kind == "3 points":
+        _cloud(scene, np.eye(3))
+    elif kind == "all equal":
+        _cloud(scene, np.ones((20, 3)))
+    elif kind == "nan":
+        p = _blob(40)
+        p[3] = np.nan
+        _cloud(scene, p)
+
+
+@pytest.mark.parametrize("kind", ["none", "not a mesh", "empty", "3 points", "all equal", "nan"])
+def test_bad_input_cancels_and_leaves_nothing(extension, clean_scene, kind):
+    scene = clean_scene
+    _settings(scene)
+    _bad_cloud(kind, scene)
+    counts = (len(bpy.data.objects), len(bpy.data.meshes), len(bpy.data.materials), len(bpy.data.actions))
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.ffmg.run_foil()
+    assert len(str(err.value)) > 20
+    assert (len(bpy.data.objects), len(bpy.data.meshes), len(bpy.data.materials), len(bpy.data.actions)) == counts
+
+
+def test_bad_params_and_non_foils(extension, clean_scene):
+    scene = clean_scene
+    _settings(scene)
+    cloud = _cloud(scene, _blob(40))
+    foil_run = _ops(extension, "foil_run")
+    params = dataclasses.replace(foil_run.foil_params(scene), m_tol=-1.0)
+    with pytest.raises(extension.core("foil").FoilError, match="m_tol"):
+        foil_run.FoilRun.begin(scene, cloud, params)
+    for op in (bpy.ops.ffmg.step_foil, bpy.ops.ffmg.export_diagnostics, bpy.ops.ffmg.render_video):
+        with pytest.raises(RuntimeError, match="foil"):
+            op()
+    with pytest.raises(RuntimeError, match="[Tt]est vertex"):
+        bpy.ops.ffmg.run_foil(test_vertices="1, 99999")
+    assert len(bpy.data.objects) == 1
