@@ -19,7 +19,14 @@ from .mesh_trace import MeshTracer
 from .params import RayParams
 from .records import RayRecords
 from .sources import aperture_for_points, aperture_for_surface, default_sources, make_rays
-from .trace import result_to_world, trace, trace_surface, transform_directions, transform_points
+from .trace import (
+    exact_similarity,
+    result_to_world,
+    trace,
+    trace_surface,
+    transform_directions,
+    transform_points,
+)
 from .traversal import check_memory
 
 BYTES_PER_RAY = 8 * 3 * 12  # origins, directions, hits, normals, path (4 bounces) and temporaries
@@ -111,8 +118,8 @@ def trace_surface_world(surface, matrix=None, params: RayParams | None = None, e
     res = trace_surface(surface, rays.origins, rays.directions, params.max_bounces)
     origins = rays.origins
     if matrix is not None:
-        res = result_to_world(res, matrix)
-        origins = transform_points(matrix, origins)
+        res = result_to_world(res, matrix)  # refuses uneven scale or shear
+        origins = transform_points(exact_similarity(matrix), origins)
     return RayRecords.from_trace(origins, rays.source, res)
 
 

@@ -96,7 +96,14 @@ def test_cast_rays_in_world_space_of_a_moved_mirror(clean_scene, tmp_path):
     dist = np.linalg.norm(rel - np.einsum("ij,ij->i", rel, d)[:, None] * d, axis=1)
     # Every ray through the world-space focus (to the float32 precision of Blender's matrix).
     assert dist.max() < 1e-6 * R
-    assert bpy.context.active_object["ffmg_trace_path"] == "analytic"
+    cloud = bpy.context.active_object
+    assert cloud["ffmg_trace_path"] == "analytic"
+    # The traced-vs-analytical summary works in the mirror's own frame, whatever its placement.
+    import json
+
+    summary = json.loads(cloud["ffmg_validation"])
+    assert summary["rays_compared"] == 5000
+    assert summary["max_distance_from_focus"] < 1e-9 * R
 
 
 def test_plain_mesh_is_traced_with_interpolated_normals(clean_scene, extension, tmp_path):
