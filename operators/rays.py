@@ -301,6 +301,19 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             cloud["ffmg_validation"] = text
             obj["ffmg_validation"] = text
         grid = result.density.grid
+        if params.keep_grid:
+            counts = result.density.counts.ravel()
+            nz = np.flatnonzero(counts)
+            gname = f"{obj.name} Density Grid"
+            gmesh = point_cloud_mesh(gname, grid.centers(nz), {"density": counts[nz]})
+            attr = gmesh.attributes.new("path_length", "FLOAT", "POINT")
+            attr.data.foreach_set("value", result.density.path_length.ravel()[nz].astype(np.float32))
+            gobj = link_new_object(context, gname, gmesh)
+            gobj["ffmg_density_grid_of"] = obj.name
+            gobj["ffmg_grid_shape"] = list(grid.shape)
+            gobj["ffmg_cell_size"] = float(grid.cell)
+            gobj["ffmg_grid_lo"] = [float(x) for x in grid.lo]
+            gobj.hide_set(True)
         reach = 1.5 * float(np.linalg.norm(grid.hi - grid.lo)) + float(
             np.median(np.linalg.norm(records.hit[records.valid] - (grid.lo + grid.hi) / 2, axis=1))
         )

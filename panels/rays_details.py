@@ -10,7 +10,7 @@ import bpy
 from .common import FFMGPanel, draw_operator, draw_props
 
 RAY_SETTINGS = ("sampling", "seed", "max_bounces", "mesh_tracer", "draw_ray_count")
-GRID_SETTINGS = ("layer_count", "layer_spacing", "grid_padding", "count_incoming", "max_memory_mb")
+GRID_SETTINGS = ("layer_count", "layer_spacing", "grid_padding", "count_incoming", "keep_grid", "max_memory_mb")
 
 
 class FFMG_UL_sources(bpy.types.UIList):
@@ -35,6 +35,8 @@ class FFMG_PT_rays_settings(FFMGPanel, bpy.types.Panel):
         settings = context.scene.ffmg
         draw_props(layout, settings, [n for n in RAY_SETTINGS if hasattr(settings, n)])
         draw_props(layout, settings, [n for n in GRID_SETTINGS if hasattr(settings, n)])
+        col = layout.column(align=True)
+        draw_operator(col, "ffmg.add_segmented_mirror", icon="MESH_ICOSPHERE")
 
 
 class FFMG_PT_rays_sources(FFMGPanel, bpy.types.Panel):

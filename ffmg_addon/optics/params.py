@@ -95,6 +95,11 @@ class RayParams:
         max=100_000,
         soft_max=5000,
     )
+    keep_grid: bool = param(
+        False,
+        "Also keep the whole density grid: a point cloud with one vertex per non-empty cell, INT 'density' and "
+        "FLOAT 'path_length' (e.g. for Geometry Nodes' Points to Volume)",
+    )
     max_memory_mb: float = param(
         2048.0,
         "Refuse a grid or ray set whose arrays would need more memory than this (MiB)",

@@ -368,3 +368,19 @@ def test_an_edited_mirror_is_traced_as_the_mesh_it_now_is(clean_scene):
     bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=R, aperture=D, thickness=0.05)
     bpy.ops.ffmg.cast_rays()
     assert bpy.context.active_object["ffmg_trace_path"] == "analytic"
+
+
+def test_keep_grid_makes_the_whole_grid_a_point_cloud(clean_scene):
+    _settings(clean_scene, 3000, 12)
+    clean_scene.ffmg.keep_grid = True
+    mirror = _add_mirror()
+    assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
+    cloud = bpy.context.active_object
+    grid = [o for o in bpy.data.objects if o.get("ffmg_density_grid_of") == mirror.name]
+    assert len(grid) == 1
+    _, dens = _point_attr(grid[0].data, "density")
+    _, body = _point_attr(cloud.data, "density")
+    assert dens.min() >= 1 and len(dens) > len(body)
+    assert sorted(dens[dens >= cloud["ffmg_density_floor"]]) == sorted(body)
+    pl = grid[0].data.attributes["path_length"]
+    assert pl.data_type == "FLOAT"
