@@ -7,7 +7,8 @@
 # The trixie root is built once with debootstrap and reused (FFMG_TRIXIE_ROOT, default
 # /var/cache/ffmg/trixie-root); it is rebuilt when missing, incomplete or broken. It is built
 # WITHOUT python3-scipy, so the extension can only get scipy from its bundled cp313 wheel;
-# the run checks and prints where scipy came from.
+# the run checks and prints where scipy came from. The mirror is the URIs: line of
+# /etc/apt/sources.list.d/debian.sources (or FFMG_DEBIAN_MIRROR).
 #
 # Every mount (/proc, /dev, /sys for Blender; debootstrap's own) lives in a private mount
 # namespace (unshare -m) that ends with the run, so nothing is left mounted on the host, even
@@ -34,8 +35,8 @@ STAMP_LINE="$SUITE minbase $PACKAGES v1"
 STAMP=$ROOT/.ffmg-root
 
 mirror() {
-	local uri=""
-	if [ -f /etc/apt/sources.list.d/debian.sources ]; then
+	local uri=${FFMG_DEBIAN_MIRROR:-}
+	if [ -z "$uri" ] && [ -f /etc/apt/sources.list.d/debian.sources ]; then
 		uri=$(awk '$1 == "URIs:" { print $2; exit }' /etc/apt/sources.list.d/debian.sources)
 	fi
 	if [ -z "$uri" ] && [ -f /etc/apt/sources.list ]; then
