@@ -18,6 +18,7 @@ import time
 import bpy
 import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper
 from mathutils import Vector
 from scipy.spatial import cKDTree
 
@@ -184,7 +185,7 @@ def render_animation(scene, filepath: str, engine: str, samples: int, progress=N
     return engine
 
 
-class FFMG_OT_render_video(bpy.types.Operator):
+class FFMG_OT_render_video(bpy.types.Operator, ExportHelper):
     """Render the active foil's iterations (the keyed frame range) to an H.264 MP4, with the cloud as spheres and
     the foil semi-transparent with its wireframe; adds a camera and a light if the scene has none"""
 
@@ -192,7 +193,8 @@ class FFMG_OT_render_video(bpy.types.Operator):
     bl_label = "Render Video"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(name="File", subtype="FILE_PATH", default="//foil.mp4", description="The MP4 to write")
+    filename_ext = ".mp4"
+    filter_glob: StringProperty(default="*.mp4", options={"HIDDEN"})
     engine: EnumProperty(
         name="Engine",
         items=(
@@ -216,9 +218,9 @@ class FFMG_OT_render_video(bpy.types.Operator):
         if record is None:
             self.report({"ERROR"}, "Select a foil made by FFMG (run the foil first) to render its iterations")
             return {"CANCELLED"}
-        path = bpy.path.abspath(self.filepath)
-        if not path or path.endswith(os.sep):
-            self.report({"ERROR"}, "Give a file path for the video")
+        path = bpy.path.abspath(self.filepath) if self.filepath else ""
+        if not path or path.endswith(os.sep) or os.path.isdir(path):
+            self.report({"ERROR"}, "Give a file path for the video (an .mp4)")
             return {"CANCELLED"}
         if not os.path.isdir(os.path.dirname(path) or "."):
             os.makedirs(os.path.dirname(path), exist_ok=True)

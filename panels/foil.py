@@ -40,17 +40,35 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
         layout = self.layout
         col = layout.column(align=True)
         draw_operator(col, "ffmg.run_foil", icon="MOD_SHRINKWRAP")
-        draw_operator(col, "ffmg.step_foil", icon="FRAME_NEXT")
-        draw_operator(col, "ffmg.validate_foil", icon="CHECKMARK")
-        draw_operator(col, "ffmg.export_diagnostics", icon="EXPORT")
         obj = context.active_object
-        if obj is not None and "ffmg_iterations" in obj:
+        is_foil = obj is not None and "ffmg_iterations" in obj
+        row = col.row(align=True)
+        row.enabled = is_foil
+        for n in (1, 10, 50):  # step_foil: advance the active foil with the current settings
+            props = draw_operator(row, "ffmg.step_foil", text=f"Step +{n}", icon="FRAME_NEXT" if n == 1 else "NONE")
+            if props is not None:
+                props.iterations = n
+        sub = col.column(align=True)
+        sub.enabled = is_foil
+        draw_operator(sub, "ffmg.validate_foil", icon="CHECKMARK")
+        draw_operator(sub, "ffmg.export_diagnostics", icon="EXPORT")
+        if is_foil:
             box = layout.box()
-            box.label(text=f"Iterations: {obj['ffmg_iterations']}")
+            col = box.column(align=True)
+            state = "converged" if obj.get("ffmg_converged") else "not converged"
+            col.label(text=f"Iterations: {obj['ffmg_iterations']} ({state})")
+            cloud = obj.get("ffmg_cloud")
+            if cloud is not None:
+                col.label(text=f"Cloud: {cloud.name}", icon="POINTCLOUD_DATA")
+            frame = obj.get("ffmg_validated_frame")
             if "ffmg_enclosed_fraction" in obj:
-                box.label(text=f"Enclosed: {100 * obj['ffmg_enclosed_fraction']:.2f}%")
+                col.label(text=f"Enclosed: {100 * obj['ffmg_enclosed_fraction']:.2f}%")
             if "ffmg_self_intersections" in obj:
-                box.label(text=f"Self-intersections: {obj['ffmg_self_intersections']}")
+                col.label(text=f"Self-intersections: {obj['ffmg_self_intersections']}")
+            if "ffmg_concave_fraction" in obj:
+                col.label(text=f"Concave: {100 * obj['ffmg_concave_fraction']:.1f}% (colour: ffmg_curvature)")
+            if frame is not None:
+                col.label(text=f"Validated at frame {frame}")
 
 
 def _group_panel(label, idname, names, order):

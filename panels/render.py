@@ -24,7 +24,12 @@ class FFMG_PT_render(FFMGPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(scene.render, "resolution_x", text="Resolution X")
         col.prop(scene.render, "resolution_y", text="Y")
-        draw_operator(layout, "ffmg.render_video", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        props = draw_operator(row, "ffmg.render_video", text="Render Video", icon="RENDER_ANIMATION")
+        if props is not None:
+            props.engine = "WORKBENCH"
+            props = draw_operator(row, "ffmg.render_video", text="Cycles")
+            props.engine = "CYCLES"
 
 
 _classes = (FFMG_PT_render,)

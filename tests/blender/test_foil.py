@@ -372,3 +372,50 @@ def test_bad_params_and_non_foils(extension, clean_scene):
     with pytest.raises(RuntimeError, match="[Tt]est vertex"):
         bpy.ops.ffmg.run_foil(test_vertices="1, 99999")
     assert len(bpy.data.objects) == 1
+
+
+class _Layout:
+    """Records what a panel draws (no window in the bpy module)."""
+
+    def __init__(self, log):
+        self.log = log
+        self.enabled = True
+        self.use_property_split = self.use_property_decorate = False
+
+    def _sub(self, *args, **kwargs):
+        return _Layout(self.log)
+
+    column = row = box = _sub
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        assert hasattr(data, name), name
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        self.log.append(("operator", idname, kwargs.get("text")))
+        return type("Props", (), {})()
+
+    def menu(self, *args, **kwargs):
+        self.log.append(("menu", args))
+
+
+def test_panels_draw_foil_and_render_content(extension, run):
+    panels = importlib.import_module(f"{extension.module_name}.panels")
+    scene, _, foil, _ = run
+    assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+    context = type("Ctx", (), {"active_object": foil, "scene": scene})()
+    foil_ops = {f"ffmg.{n}" for n in ("run_foil", "step_foil", "validate_foil", "export_diagnostics")}
+    for cls, expect in (
+        (panels.foil.FFMG_PT_foil, foil_ops),
+        (panels.render.FFMG_PT_render, {"ffmg.render_video"}),
+    ):
+        log = []
+        cls.draw(type("Panel", (), {"layout": _Layout(log)})(), context)
+        assert expect <= {entry[1] for entry in log if entry[0] == "operator"}
+    log = []
+    panels.foil.FFMG_PT_foil.draw(type("Panel", (), {"layout": _Layout(log)})(), context)
+    labels = " ".join(entry[1] for entry in log if entry[0] == "label")
+    assert "Enclosed: 100.00%" in labels and "Self-intersections: 0" in labels and "Cloud: Cloud" in labels
