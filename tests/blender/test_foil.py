@@ -142,6 +142,9 @@ def test_history_curves_agree_with_mesh_volume(extension, run):
         keys = compat.keys_of(curve)
         assert len(keys) == k_last + 1, prop
         np.testing.assert_array_equal(keys[:, 0], 5 + np.arange(k_last + 1))
+    if bpy.app.version >= (4, 4):  # slotted actions: the curves live in the slot's channel bag (5.0's only way)
+        assert compat._channelbag(foil.animation_data) is not None
+        assert compat._channelbag(foil.data.shape_keys.animation_data) is not None
     keys = compat.keys_of(compat.find_fcurve(foil, '["ffmg_volume"]'))
     for frame, value in keys:
         scene.frame_set(int(frame))
@@ -419,3 +422,49 @@ def test_panels_draw_foil_and_render_content(extension, run):
     panels.foil.FFMG_PT_foil.draw(type("Panel", (), {"layout": _Layout(log)})(), context)
     labels = " ".join(entry[1] for entry in log if entry[0] == "label")
     assert "Enclosed: 100.00%" in labels and "Self-intersections: 0" in labels and "Cloud: Cloud" in labels
+
+
+def test_modal_operator_ticks_then_escape_keeps_the_foil(extension, clean_scene):
+    """The modal path without a window: drive the operator's own modal() with timer events, then Esc."""
+    scene = clean_scene
+    _settings(scene, iterations=200)
+    cloud = _cloud(scene, _blob(seed=4))
+    foil_run = _ops(extension, "foil_run")
+    calls = []
+
+    class WindowManager:
+        def progress_update(self, value):
+            calls.append(("progress", value))
+
+        def progress_end(self):
+            calls.append(("end",))
+
+        def event_timer_remove(self, timer):
+            calls.append(("timer removed", timer))
+
+    class Context:
+        window_manager = WindowManager()
+        scene = bpy.context.scene
+        view_layer = bpy.context.view_layer
+        collection = bpy.context.collection
+        workspace = None
+
+    class Modal(foil_run._FoilModal):  # the operator's logic, outside an operator instance
+        def report(self, level, message):
+            calls.append(("report", next(iter(level)), message))
+
+    op = Modal()
+    op._run = foil_run.FoilRun.begin(scene, cloud)
+    op._timer = "timer"
+    event = type("Event", (), {"type": "TIMER"})()
+    assert op.modal(Context, event) == {"RUNNING_MODAL"}
+    assert 0 < op._run.iteration < 200
+    assert op.modal(Context, type("Event", (), {"type": "MOUSEMOVE"})()) == {"PASS_THROUGH"}
+    assert op.modal(Context, type("Event", (), {"type": "ESC"})()) == {"FINISHED"}
+    assert ("timer removed", "timer") in calls and ("end",) in calls
+    level, message = [c[1:] for c in calls if c[0] == "report"][-1]
+    assert level == "WARNING" and "stopped" in message and "plays back" in message
+    foil = bpy.context.active_object
+    k = op._run.iteration
+    assert foil["ffmg_iterations"] == k and len(foil.data.shape_keys.key_blocks) == k + 1
+    assert foil["ffmg_enclosed_fraction"] == 1.0 and scene.frame_end == scene.frame_start + k
