@@ -7,7 +7,9 @@
    ``operators/frames.py``) and, for comparison, as relative shape keys each driven 0/1 by its
    own constant curve. Reports write time, playback fps (``frame_set`` over the range, evaluated
    mesh read back), .blend save time and size.
-2. Run: ``run_foil``'s work (``FoilRun``: start, every iteration, then frames, curves, stored
+2. State: the core's state for the same vertex count stored on / loaded from the foil's ID
+   properties (exact float64, through the buffer protocol).
+3. Run: ``run_foil``'s work (``FoilRun``: start, every iteration, then frames, curves, stored
    state and the enclosure/intersection checks) against the core's ``wrap`` alone on the same
    cloud and settings (goal: at most 1.5×), alternated, best of ``--repeats``, wall and CPU.
 
@@ -124,6 +126,42 @@ def bench_frames(ffmg, subdivisions: int, iterations: int):
     return results
 
 
+def bench_state(ffmg, n_vertices: int, iterations: int):
+    """Storing the core's state (what step_foil resumes from) as ID properties on the foil."""
+    store = importlib_module(ffmg, "operators.store")
+    foil = importlib_module(ffmg, "ffmg_addon.foil")
+    bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
+    rng = np.random.default_rng(1)
+    nf, ne = 2 * n_vertices - 4, 3 * n_vertices - 6
+    state = foil.FoilState(
+        vertices=rng.normal(size=(n_vertices, 3)),
+        faces=rng.integers(0, n_vertices, size=(nf, 3)),
+        fixed=rng.random(n_vertices) < 0.3,
+        point_id=rng.integers(-1, n_vertices, size=n_vertices),
+        rest=rng.random(ne),
+        iteration=iterations,
+        ramp=1.0,
+        centre=np.zeros(3),
+        half=np.ones(3),
+        n_points=n_vertices,
+    )
+    history = {k: rng.random(iterations + 1) for k in store.HISTORY_FIELDS}
+    tests = store.empty_tests()
+    record = store.FoilRecord(state, rng.normal(size=(n_vertices, 3)), history, tests, 1)
+    obj = bpy.data.objects.new("State", None)
+    bpy.context.scene.collection.objects.link(obj)
+    t = time.perf_counter()
+    record.save(obj)
+    save = time.perf_counter() - t
+    t = time.perf_counter()
+    back = store.FoilRecord.load(obj)
+    load = time.perf_counter() - t
+    assert np.array_equal(back.state.vertices, state.vertices) and np.array_equal(back.state.faces, state.faces)
+    print(f"state_vertices: {n_vertices}")
+    print(f"state_save_s: {save:.4f}")
+    print(f"state_load_s: {load:.4f}")
+
+
 def importlib_module(ffmg, name):
     import importlib
 
@@ -197,6 +235,7 @@ def main():
     print(f"blender: {bpy.app.version_string}")
     with extension_from_source() as ffmg:
         bench_frames(ffmg, args.subdivisions, args.iterations)
+        bench_state(ffmg, 10 * 4 ** (args.subdivisions - 1) + 2, args.iterations)
         bench_run(ffmg, args.points, args.subdivision_level, args.run_iterations, args.repeats)
         bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
 

@@ -103,7 +103,8 @@ def rebuild(obj, faces, positions, frame_start: int) -> None:
     mesh = mesh_from_arrays(old.name, positions[0], faces)
     for mat in old.materials:
         mesh.materials.append(mat)
-    obj.data = mesh
+    for user in [o for o in bpy.data.objects if o.data == old]:  # the foil and its wireframe
+        user.data = mesh
     name = old.name
     bpy.data.meshes.remove(old)
     mesh.name = name

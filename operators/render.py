@@ -85,7 +85,8 @@ def show_cloud_as_spheres(cloud, radius: float) -> None:
 
 def wire_object(context, foil, thickness: float):
     wire = foil.get(WIRE_KEY)
-    if not isinstance(wire, bpy.types.Object) or wire.name not in context.scene.objects:
+    # a wire made for another mesh belongs to another foil (this one was duplicated): make a new one
+    if not isinstance(wire, bpy.types.Object) or wire.name not in context.scene.objects or wire.data != foil.data:
         wire = bpy.data.objects.new(f"{foil.name} Wire", foil.data)
         for collection in foil.users_collection:
             collection.objects.link(wire)
@@ -93,8 +94,6 @@ def wire_object(context, foil, thickness: float):
         mod = wire.modifiers.new("Wireframe", "WIREFRAME")
         mod.use_even_offset = False
         foil[WIRE_KEY] = wire
-    if wire.data is not foil.data:  # step_foil may have re-meshed the foil
-        wire.data = foil.data
     mod = wire.modifiers.get("Wireframe")
     if mod is not None:
         mod.thickness = thickness
@@ -231,9 +230,11 @@ class FFMG_OT_render_video(bpy.types.Operator, ExportHelper):
         if self.fps:
             scene.render.fps = self.fps
             scene.render.fps_base = 1.0
-        # H.264 in yuv420p needs even dimensions
-        scene.render.resolution_x += scene.render.resolution_x % 2
-        scene.render.resolution_y += scene.render.resolution_y % 2
+        # Blender renders movies of at least 16×16 pixels, and H.264 in yuv420p needs even sizes
+        for axis in ("resolution_x", "resolution_y"):
+            size = max(getattr(scene.render, axis), 16)
+            setattr(scene.render, axis, size + size % 2)
+        scene.render.resolution_percentage = 100
         # framing: the hull (frame 0) contains every later foil; add the cloud
         hull = frames.iteration_positions(foil, 0).astype(np.float64)
         m = np.array(foil.matrix_world)

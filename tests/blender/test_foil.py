@@ -320,11 +320,12 @@ def test_render_video_one_frame_per_iteration(extension, clean_scene, tmp_path):
     foil = bpy.context.active_object
     path = str(tmp_path / "foil.mp4")
     n_before = len(bpy.data.objects)
-    result = bpy.ops.ffmg.render_video(filepath=path, resolution_x=32, resolution_y=24, fps=12)
+    result = bpy.ops.ffmg.render_video(filepath=path, resolution_x=32, resolution_y=23, fps=12)
     assert result == {"FINISHED"}
     assert os.path.getsize(path) > 0
     assert _mp4_frames(path) == foil["ffmg_iterations"] + 1
     assert scene.camera is not None and scene.render.fps == 12
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (32, 24)  # even for H.264
     assert any(o.type == "LIGHT" for o in scene.objects)
     assert len(bpy.data.objects) == n_before + 3  # camera, light, wireframe
     assert bpy.data.objects["Cloud"].modifiers.get("FFMG Points") is not None
@@ -468,3 +469,23 @@ def test_modal_operator_ticks_then_escape_keeps_the_foil(extension, clean_scene)
     k = op._run.iteration
     assert foil["ffmg_iterations"] == k and len(foil.data.shape_keys.key_blocks) == k + 1
     assert foil["ffmg_enclosed_fraction"] == 1.0 and scene.frame_end == scene.frame_start + k
+
+
+def test_render_video_cycles_and_wire_follows_a_remeshed_foil(extension, clean_scene, tmp_path):
+    scene = clean_scene
+    _settings(scene, iterations=4)
+    _cloud(scene, _blob(60, seed=6))
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    path = str(tmp_path / "cycles.mp4")
+    kw = {"resolution_x": 16, "resolution_y": 11, "engine": "CYCLES", "samples": 1}
+    assert bpy.ops.ffmg.render_video(filepath=path, **kw) == {"FINISHED"}
+    assert scene.render.engine == "CYCLES" and _mp4_frames(path) == 5
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (16, 16)  # movies: 16×16 at least
+    wire = foil["ffmg_wire"]
+    assert wire.data == foil.data
+    n = len(bpy.data.objects)
+    assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}  # iteration 5 refines: a new mesh
+    assert wire.data == foil.data and len(foil.data.shape_keys.key_blocks) == 7
+    assert bpy.ops.ffmg.render_video(filepath=path, **kw) == {"FINISHED"}
+    assert len(bpy.data.objects) == n and _mp4_frames(path) == 7
