@@ -1,67 +1,269 @@
-"""The main job, headless: the paper's spherical mirror and its scene, saved to out/.
+"""The main job, headless: the paper's whole experiment, written to out/.
 
-    python scripts/demo.py --out out
+    python scripts/demo.py --out out [--quick]
 
-Writes out/ffmg_demo.blend and out/summary.json, printing a line per stage.
+A spherical mirror, collimated on-axis light, the focal body at the paper's 1% floor, FFMG
+with the paper's parameters; then out/ holds the .blend, the MP4 of the contraction, PNG
+figures matching the paper's, the ray records and summary.json (optics numbers, the wrap's
+guarantees, timings). A line per stage; every output is rewritten on each run.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
 
-import bpy  # noqa: E402
+import bpy  # noqa: E402  (bpy before numpy users of mathutils)
+import demo_figures  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.spatial import ConvexHull  # noqa: E402
 from session import extension_from_source  # noqa: E402
 
-# The demo's mirror: a fast sphere (f/0.67) so spherical aberration shapes a clear focal body.
+# A fast sphere (f/0.67) so spherical aberration gives the focal body its mushroom shape.
 RADIUS_OF_CURVATURE = 2.0
 APERTURE = 1.5
+RAYS = 200_000
+GRID_RESOLUTION = 32
+FIGURE_ITERATIONS = (50, 100, 150, 199)
+
+OUTPUTS = (
+    "ffmg_demo.blend",
+    "ffmg_foil.mp4",
+    "rays.npz",
+    "optics.json",
+    "diagnostics.csv",
+    "diagnostics_forces.csv",
+    "summary.json",
+    "fig_cloud.png",
+    "fig_hull_refined.png",
+    "fig_iterations.png",
+    "fig_test_point_forces.png",
+    "fig_nn_volume.png",
+)
 
 
-def stage(name: str, t0: float) -> None:
-    print(f"[demo {time.perf_counter() - t0:7.2f} s] {name}", flush=True)
+class Stages:
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.timings = {}
+
+    def done(self, name, start, message):
+        self.timings[name] = round(time.perf_counter() - start, 3)
+        print(f"[demo {time.perf_counter() - self.t0:7.1f} s] {message}", flush=True)
+
+
+def world_positions(obj, depsgraph):
+    ev = obj.evaluated_get(depsgraph)
+    mesh = ev.to_mesh()
+    try:
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+    finally:
+        ev.to_mesh_clear()
+    m = np.array(ev.matrix_world)
+    return co.reshape(-1, 3).astype(float) @ m[:3, :3].T + m[:3, 3]
+
+
+def triangles(obj):
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return tris.reshape(-1, 3)
+
+
+def attribute(obj, name, dtype=np.int32):
+    values = np.empty(len(obj.data.vertices), dtype=dtype)
+    obj.data.attributes[name].data.foreach_get("value", values)
+    return values
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+
+
+def run(out: str, quick: bool) -> dict:
+    stages = Stages()
+    summary = {"parameters": {}, "optics": {}, "focal_body": {}, "foil": {}, "timings_s": stages.timings}
+    scene = bpy.context.scene
+
+    t = time.perf_counter()
+    bpy.ops.ffmg.add_mirror(
+        shape="SPHERICAL", radius_of_curvature=RADIUS_OF_CURVATURE, aperture=APERTURE, resolution=48
+    )
+    mirror = bpy.context.active_object
+    summary["mirror"] = mirror["ffmg_mirror"].to_dict()
+    stages.done("mirror", t, f"spherical mirror R = {RADIUS_OF_CURVATURE}, D = {APERTURE}")
+
+    t = time.perf_counter()
+    scene.ffmg.ray_count = 20_000 if quick else RAYS
+    scene.ffmg.grid_resolution = GRID_RESOLUTION
+    scene.ffmg.min_density = 0.01  # the paper's floor: 1% of the incoming rays
+    bpy.ops.ffmg.cast_rays(export_path=os.path.join(out, "rays.npz"), summary_path=os.path.join(out, "optics.json"))
+    cloud = bpy.context.active_object
+    points = world_positions(cloud, bpy.context.evaluated_depsgraph_get())
+    density = attribute(cloud, "density")
+    with open(os.path.join(out, "optics.json"), encoding="utf-8") as fh:
+        summary["optics"] = json.load(fh)
+    summary["focal_body"] = {
+        "points": len(points),
+        "rays": int(cloud["ffmg_rays"]),
+        "hit_fraction": float(cloud["ffmg_hit_fraction"]),
+        "density_floor": int(cloud["ffmg_density_floor"]),
+        "max_density": int(cloud["ffmg_max_density"]),
+        "cell_size": float(cloud["ffmg_cell_size"]),
+        "grid_resolution": GRID_RESOLUTION,
+    }
+    stages.done("rays", t, f"traced {cloud['ffmg_rays']:,} rays; focal body of {len(points)} cells")
+
+    t = time.perf_counter()
+    bpy.context.view_layer.objects.active = mirror
+    bpy.ops.ffmg.add_detector()
+    detector = bpy.context.active_object
+    bpy.ops.ffmg.analyze_spot()
+    rms_paraxial = float(detector["ffmg_rms_radius"])
+    bpy.ops.ffmg.optimize_focus()
+    summary["optics"]["detector"] = {
+        "rms_radius_at_paraxial_focus": rms_paraxial,
+        "best_focus_rms_radius": float(detector["ffmg_rms_radius"]),
+        "best_focus_position": list(map(float, detector.matrix_world.translation)),
+        "spot_centroid": list(map(float, detector["ffmg_spot_centroid"])),
+    }
+    stages.done("detector", t, f"best focus RMS {detector['ffmg_rms_radius']:.5g} (paraxial plane {rms_paraxial:.5g})")
+
+    t = time.perf_counter()
+    bpy.ops.object.select_all(action="DESELECT")
+    cloud.select_set(True)
+    bpy.context.view_layer.objects.active = cloud
+    if quick:
+        scene.ffmg.deformation_max_iterations = 60
+    summary["parameters"] = {
+        name: getattr(scene.ffmg, name)
+        for name in scene.ffmg.bl_rna.properties.keys()
+        if name not in ("rna_type", "name")
+    }
+    bpy.ops.ffmg.run_foil()
+    foil = bpy.context.active_object
+    stages.done("foil", t, f"FFMG: {foil['ffmg_iterations']} iterations, {len(foil.data.vertices)} vertices")
+
+    t = time.perf_counter()
+    bpy.ops.ffmg.validate_foil()
+    summary["foil"] = {
+        "iterations": int(foil["ffmg_iterations"]),
+        "vertices": len(foil.data.vertices),
+        "faces": len(foil.data.polygons),
+        "enclosed_fraction": float(foil["ffmg_enclosed_fraction"]),
+        "self_intersections": int(foil["ffmg_self_intersections"]),
+    }
+    bpy.ops.ffmg.export_diagnostics(filepath=os.path.join(out, "diagnostics.csv"))
+    stages.done(
+        "validate",
+        t,
+        f"enclosed {100 * summary['foil']['enclosed_fraction']:.2f}% of the points, "
+        f"{summary['foil']['self_intersections']} self-intersecting face pairs",
+    )
+
+    t = time.perf_counter()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    faces = triangles(foil)
+    last = int(foil["ffmg_iterations"])
+    frames = {}
+    for k in (0, *FIGURE_ITERATIONS, last):
+        k = min(k, last)
+        scene.frame_set(scene.frame_start + k)
+        frames[k] = world_positions(foil, depsgraph)
+    hull = ConvexHull(points)
+    summary["foil"]["volume_over_hull"] = float(_volume(frames[last], faces) / hull.volume)
+    summary["foil"]["closed_manifold"] = _closed(faces)
+    demo_figures.cloud(os.path.join(out, "fig_cloud.png"), points, density)
+    demo_figures.hull_and_refined(os.path.join(out, "fig_hull_refined.png"), points, hull.simplices, frames[0], faces)
+    demo_figures.iterations(
+        os.path.join(out, "fig_iterations.png"), points, {k: frames[min(k, last)] for k in FIGURE_ITERATIONS}, faces
+    )
+    history = read_csv(os.path.join(out, "diagnostics.csv"))
+    demo_figures.nn_and_volume(
+        os.path.join(out, "fig_nn_volume.png"), history["iteration"], history["mean_nn_distance"], history["volume"]
+    )
+    forces = read_csv(os.path.join(out, "diagnostics_forces.csv"))
+    if forces:
+        vertex = int(forces["vertex"][0])
+        pick = forces["vertex"] == vertex
+        series = {
+            name: np.stack([forces[f"{name}_{a}"][pick] for a in "xyz"], axis=1)
+            for name in ("pressure", "elastic", "total", "displacement")
+            if f"{name}_x" in forces
+        }
+        demo_figures.test_point_forces(
+            os.path.join(out, "fig_test_point_forces.png"), forces["iteration"][pick], series, vertex
+        )
+    scene.frame_set(scene.frame_start + last)
+    stages.done("figures", t, "figures written")
+
+    t = time.perf_counter()
+    scene.render.resolution_x, scene.render.resolution_y = (320, 240) if quick else (960, 720)
+    scene.render.resolution_percentage = 100
+    scene.render.fps = 24
+    bpy.context.view_layer.objects.active = foil
+    bpy.ops.ffmg.render_video(filepath=os.path.join(out, "ffmg_foil.mp4"))
+    stages.done("video", t, f"rendered {last + 1} frames to ffmg_foil.mp4")
+
+    t = time.perf_counter()
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "ffmg_demo.blend"))
+    stages.done("blend", t, "saved ffmg_demo.blend")
+    return summary
+
+
+def _volume(vertices, faces):
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def _closed(faces):
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return bool(np.all(counts == 2))
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="out")
+    parser.add_argument("--quick", action="store_true", help="fewer rays and iterations, a small video")
     args = parser.parse_args()
     out = os.path.abspath(args.out)
     try:
         os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, ".write-test")
+        with open(probe, "w") as fh:
+            fh.write("")
+        os.remove(probe)
     except OSError as err:
-        print(f"demo: cannot create the output folder {out}: {err}", file=sys.stderr)
+        print(f"demo: cannot write to the output folder {out}: {err}", file=sys.stderr)
         return 1
+    for name in OUTPUTS:  # nothing stale survives from an earlier run
+        path = os.path.join(out, name)
+        if os.path.exists(path):
+            os.remove(path)
     t0 = time.perf_counter()
-    summary = {"mirror": {}, "timings_s": {}}
     with extension_from_source():
         bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
-        stage("empty scene", t0)
-        t = time.perf_counter()
-        bpy.ops.ffmg.add_mirror(
-            shape="SPHERICAL", radius_of_curvature=RADIUS_OF_CURVATURE, aperture=APERTURE, resolution=48
-        )
-        mirror = bpy.context.active_object
-        summary["mirror"] = {
-            **mirror["ffmg_mirror"].to_dict(),
-            "name": mirror.name,
-            "vertices": len(mirror.data.vertices),
-        }
-        summary["timings_s"]["mirror"] = time.perf_counter() - t
-        stage(f"spherical mirror R={RADIUS_OF_CURVATURE} D={APERTURE}: {len(mirror.data.vertices)} vertices", t0)
-
-        blend = os.path.join(out, "ffmg_demo.blend")
-        bpy.ops.wm.save_as_mainfile(filepath=blend)
-        stage(f"saved {blend}", t0)
-    summary["timings_s"]["total"] = time.perf_counter() - t0
+        try:
+            summary = run(out, args.quick)
+        except RuntimeError as err:  # an operator reported an error
+            print(f"demo: {err}", file=sys.stderr)
+            return 1
+    summary["timings_s"]["total"] = round(time.perf_counter() - t0, 3)
     with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2)
-    stage(f"wrote {os.path.join(out, 'summary.json')}", t0)
+        json.dump(summary, fh, indent=2, default=lambda o: o if isinstance(o, (int, float, str)) else str(o))
+    print(f"[demo {summary['timings_s']['total']:7.1f} s] wrote {os.path.join(out, 'summary.json')}", flush=True)
     return 0
 
 
