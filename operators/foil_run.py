@@ -169,7 +169,8 @@ class FoilRun:
         new = {name: np.array([s.get(name, np.nan) for s in self.stats], dtype=np.float64) for name in HISTORY_FIELDS}
         if self.record is None:
             return new
-        return {k: np.concatenate([np.asarray(self.record.history.get(k, ())), new[k]]) for k in HISTORY_FIELDS}
+        missing = np.full(self.first + 1, np.nan)  # a field an older version did not record
+        return {k: np.concatenate([np.asarray(self.record.history.get(k, missing)), new[k]]) for k in HISTORY_FIELDS}
 
     def _tests(self) -> dict:
         old = self.record.tests if self.record is not None else empty_tests()

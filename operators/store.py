@@ -26,7 +26,18 @@ from ..ffmg_addon.foil import FoilState
 
 KEY = "_ffmg"
 CLOUD_KEY = "ffmg_cloud"  # the cloud object (an ID pointer property, visible to the user)
-HISTORY_FIELDS = ("volume", "area", "mean_nn_distance", "max_displacement", "n_fixed", "ramp", "dt", "omega_max")
+HISTORY_FIELDS = (
+    "volume",
+    "area",
+    "mean_nn_distance",
+    "max_displacement",
+    "n_fixed",
+    "n_vertices",
+    "n_faces",
+    "ramp",
+    "dt",
+    "omega_max",
+)
 TEST_FIELDS = ("pressure", "elastic", "total", "displacement")
 
 

@@ -284,6 +284,7 @@ def test_export_diagnostics(extension, run, tmp_path):
     vol = compat.keys_of(compat.find_fcurve(foil, '["ffmg_volume"]'))[:, 1]
     np.testing.assert_allclose([float(r["volume"]) for r in rows], vol, rtol=1e-6)
     assert [int(r["frame"]) for r in rows] == list(range(5, 5 + k_last + 1))
+    assert float(rows[-1]["n_vertices"]) == len(foil.data.vertices)
     forces = list(csv.DictReader(open(str(tmp_path / "diag_forces.csv"))))
     n_test = scene.ffmg.test_vertex_count
     assert len(forces) == (k_last + 1) * n_test
