@@ -4,6 +4,7 @@
   legacy ``Action.fcurves``; ``ensure_fcurve`` and ``find_fcurve`` work on both.
 * Video output: 5.0 wants ``image_settings.media_type = 'VIDEO'`` before ``file_format = 'FFMPEG'``.
 * Materials: 4.2 renamed ``blend_method`` (EEVEE Legacy) to ``surface_render_method``.
+* Materials: 5.0 always uses nodes and deprecates ``Material.use_nodes``.
 * Shape keys: ``ShapeKey.points`` (4.1+) is the fast path; ``ShapeKey.data`` the fallback.
 """
 
@@ -109,6 +110,12 @@ def use_video_output(render, codec: str = "H264") -> None:
     settings.file_format = "FFMPEG"
     render.ffmpeg.format = "MPEG4"
     render.ffmpeg.codec = codec
+
+
+def use_nodes(material) -> None:
+    """Node-based materials (always on from 5.0, where ``use_nodes`` is deprecated)."""
+    if bpy.app.version < (5, 0, 0):
+        material.use_nodes = True
 
 
 def make_transparent(material) -> None:

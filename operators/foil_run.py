@@ -51,7 +51,7 @@ def foil_material():
     if mat is None:
         mat = bpy.data.materials.new(MATERIAL_NAME)
         mat.diffuse_color = FOIL_COLOR
-        mat.use_nodes = True
+        compat.use_nodes(mat)
         bsdf = mat.node_tree.nodes.get("Principled BSDF")
         if bsdf is not None:
             bsdf.inputs["Base Color"].default_value = (*FOIL_COLOR[:3], 1.0)
@@ -223,6 +223,12 @@ class FoilRun:
         self.write_seconds = time.perf_counter() - t0
         return foil_obj
 
+    @staticmethod
+    def level(foil_obj) -> set:
+        """INFO when the foil keeps its guarantees (encloses every point, no self-intersection), else WARNING."""
+        ok = foil_obj["ffmg_enclosed_fraction"] == 1.0 and foil_obj["ffmg_self_intersections"] == 0
+        return {"INFO"} if ok else {"WARNING"}
+
     def summary(self, foil_obj, stopped: bool) -> str:
         k = self.state.iteration
         how = "stopped" if stopped else "converged" if self.state.converged else "reached the iteration limit"
@@ -250,7 +256,7 @@ class _FoilModal:
         except (FoilError, ValueError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
-        self.report({"INFO"}, run.summary(foil, stopped=False))
+        self.report(run.level(foil), run.summary(foil, stopped=False))
         return {"FINISHED"}
 
     def invoke(self, context, event):
@@ -277,7 +283,7 @@ class _FoilModal:
         if stopped:
             self.report({"WARNING"}, run.summary(foil, stopped=True) + ": the foil is kept and plays back")
         else:
-            self.report({"INFO"}, run.summary(foil, stopped=False))
+            self.report(run.level(foil), run.summary(foil, stopped=False))
         return {"FINISHED"}
 
     def modal(self, context, event):

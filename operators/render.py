@@ -38,7 +38,7 @@ def _material(name, color):
     if mat is None:
         mat = bpy.data.materials.new(name)
         mat.diffuse_color = color
-        mat.use_nodes = True
+        compat.use_nodes(mat)
         bsdf = mat.node_tree.nodes.get("Principled BSDF")
         if bsdf is not None:
             bsdf.inputs["Base Color"].default_value = color
