@@ -29,6 +29,7 @@ MATERIAL_NAME = "FFMG Foil"
 FOIL_COLOR = (0.15, 0.45, 0.9, 0.35)
 # A modal tick computes iterations for about this long before returning to Blender.
 TICK_SECONDS = 0.1
+PREVIEW_NAME = "FFMG Foil (running)"
 
 
 def parse_indices(text: str, count: int) -> np.ndarray | None:
@@ -273,11 +274,47 @@ class _FoilModal:
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
-    def _end(self, context, stopped: bool):
+    _preview_obj = None
+
+    def _preview(self, context):
+        """Show the running foil as a wireframe object (removed when the run ends)."""
+        state = self._run.state
+        x = state.to_cloud().astype(np.float32)
+        obj = self._preview_obj
+        if obj is not None and obj.name in bpy.data.objects and len(obj.data.vertices) == len(x):
+            obj.data.vertices.foreach_set("co", x.ravel())
+            obj.data.update()
+            return
+        mesh = mesh_from_arrays(PREVIEW_NAME, x, state.faces)
+        if obj is None or obj.name not in bpy.data.objects:
+            obj = bpy.data.objects.new(PREVIEW_NAME, mesh)
+            obj.display_type = "WIRE"
+            obj.hide_render = True
+            (getattr(context, "collection", None) or context.scene.collection).objects.link(obj)
+            self._preview_obj = obj
+        else:  # contact refinement added vertices
+            old = obj.data
+            obj.data = mesh
+            bpy.data.meshes.remove(old)
+
+    def _remove_preview(self):
+        obj = self._preview_obj
+        if obj is not None and obj.name in bpy.data.objects:
+            mesh = obj.data
+            bpy.data.objects.remove(obj)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+        self._preview_obj = None
+
+    def _abort(self, context):
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         compat.set_status_text(context, None)
+        self._remove_preview()
+
+    def _end(self, context, stopped: bool):
+        self._abort(context)
         run = self._run
         foil = run.finish(context, self._target(context))
         if stopped:
@@ -294,9 +331,12 @@ class _FoilModal:
         run = self._run
         try:
             done = run.tick(seconds=TICK_SECONDS)
-        except (FoilError, ValueError) as err:  # the iterations before the error stay valid
-            self.report({"ERROR"}, str(err))
-            return self._end(context, stopped=True)
+        except Exception as err:
+            # the state may be half-updated: write nothing rather than a foil that cannot continue
+            self._abort(context)
+            self.report({"ERROR"}, f"The foil stopped on an error, nothing was written: {err}")
+            return {"CANCELLED"}
+        self._preview(context)
         context.window_manager.progress_update(run.iteration)
         compat.set_status_text(context, f"FFMG foil: iteration {run.iteration} / {run.limit} (Esc stops)")
         return self._end(context, stopped=False) if done else {"RUNNING_MODAL"}

@@ -461,15 +461,32 @@ def test_modal_operator_ticks_then_escape_keeps_the_foil(extension, clean_scene)
     event = type("Event", (), {"type": "TIMER"})()
     assert op.modal(Context, event) == {"RUNNING_MODAL"}
     assert 0 < op._run.iteration < 200
+    preview = bpy.data.objects["FFMG Foil (running)"]  # the running foil is shown
+    np.testing.assert_allclose(_world(preview), op._run.state.to_cloud(), atol=1e-5)
     assert op.modal(Context, type("Event", (), {"type": "MOUSEMOVE"})()) == {"PASS_THROUGH"}
     assert op.modal(Context, type("Event", (), {"type": "ESC"})()) == {"FINISHED"}
     assert ("timer removed", "timer") in calls and ("end",) in calls
+    assert "FFMG Foil (running)" not in bpy.data.objects and "FFMG Foil (running)" not in bpy.data.meshes
     level, message = [c[1:] for c in calls if c[0] == "report"][-1]
     assert level == "WARNING" and "stopped" in message and "plays back" in message
     foil = bpy.context.active_object
     k = op._run.iteration
     assert foil["ffmg_iterations"] == k and len(foil.data.shape_keys.key_blocks) == k + 1
     assert foil["ffmg_enclosed_fraction"] == 1.0 and scene.frame_end == scene.frame_start + k
+    # an error inside a tick: nothing is written, the preview goes away
+    n_objects, n_meshes = len(bpy.data.objects), len(bpy.data.meshes)
+    op = Modal()
+    op._run = foil_run.FoilRun.begin(scene, cloud)
+    op._timer = "timer"
+    assert op.modal(Context, event) == {"RUNNING_MODAL"}
+
+    def broken(*args, **kwargs):
+        raise FloatingPointError("boom")
+
+    op._run.tick = broken
+    assert op.modal(Context, event) == {"CANCELLED"}
+    assert "boom" in calls[-1][2] and calls[-1][1] == "ERROR"
+    assert (len(bpy.data.objects), len(bpy.data.meshes)) == (n_objects, n_meshes)
 
 
 def test_render_video_cycles_and_wire_follows_a_remeshed_foil(extension, clean_scene, tmp_path):
