@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry.distance import point_triangle_distance
+from ..geometry.intersect import triangle_pairs_intersect
 
 K_POINTS = 8
 K_FACES = 32
@@ -81,21 +82,52 @@ def _unit(v):
     return v / np.maximum(n, 1e-300)[..., None], n
 
 
-def separation_lower_bound(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def face_axes(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per triangle (M×3×3): its 4 separating axes (unit normal, 3 in-plane edge normals),
+    M×4×3, and its own projection interval on each, lo and hi (M×4)."""
+    e = np.roll(tri, -1, axis=1) - tri
+    n, _ = _unit(np.cross(e[:, 0], -e[:, 2]))
+    ie, _ = _unit(np.cross(e, n[:, None, :]))
+    axes = np.concatenate([n[:, None], ie], axis=1)
+    pr = np.einsum("mvj,maj->mav", tri, axes)
+    return axes, pr.min(axis=2), pr.max(axis=2)
+
+
+def _min3(a):
+    return np.minimum(np.minimum(a[..., 0], a[..., 1]), a[..., 2])
+
+
+def _max3(a):
+    return np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])
+
+
+def _proj(T, ax):
+    """Projections (M×K×3) of the 3 corners of T (M×3×3) on K axes (M×K×3)."""
+    return (
+        T[:, None, :, 0] * ax[:, :, None, 0]
+        + T[:, None, :, 1] * ax[:, :, None, 1]
+        + T[:, None, :, 2] * ax[:, :, None, 2]
+    )
+
+
+def separation_lower_bound(A, B, ax_a=None, ax_b=None) -> np.ndarray:
     """Lower bound (M,) of the distance between triangles A[m] and B[m] (M×3×3 each): the
-    largest gap between their projections on 9 axes (0 where no axis separates them)."""
-    ea = np.roll(A, -1, axis=1) - A
-    eb = np.roll(B, -1, axis=1) - B
-    na, _ = _unit(np.cross(ea[:, 0], -ea[:, 2]))
-    nb, _ = _unit(np.cross(eb[:, 0], -eb[:, 2]))
+    largest gap between their projections on 9 axes (both normals, both triangles' in-plane
+    edge normals, the centroid direction); 0 where no axis separates them. ax_a / ax_b:
+    precomputed face_axes of A / B."""
+    axa, loa, hia = face_axes(A) if ax_a is None else ax_a
+    axb, lob, hib = face_axes(B) if ax_b is None else ax_b
+    pb = _proj(B, axa)
+    g = np.maximum(_min3(pb) - hia, loa - _max3(pb))  # M×4
+    pa = _proj(A, axb)
+    h = np.maximum(_min3(pa) - hib, lob - _max3(pa))
+    gap = np.maximum(np.maximum(g[:, 0], g[:, 1]), np.maximum(g[:, 2], g[:, 3]))
+    gap = np.maximum(gap, np.maximum(np.maximum(h[:, 0], h[:, 1]), np.maximum(h[:, 2], h[:, 3])))
     cc, _ = _unit(B.mean(axis=1) - A.mean(axis=1))
-    ia, _ = _unit(np.cross(ea, na[:, None, :]))  # in-plane edge normals, M×3×3
-    ib, _ = _unit(np.cross(eb, nb[:, None, :]))
-    axes = np.concatenate([na[:, None], nb[:, None], cc[:, None], ia, ib], axis=1)  # M×9×3
-    pa = np.einsum("mvj,maj->mav", A, axes)  # M×9×3
-    pb = np.einsum("mvj,maj->mav", B, axes)
-    gap = np.maximum(pb.min(axis=2) - pa.max(axis=2), pa.min(axis=2) - pb.max(axis=2))
-    return np.maximum(gap.max(axis=1), 0.0)
+    qa = _proj(A, cc[:, None])[:, 0]
+    qb = _proj(B, cc[:, None])[:, 0]
+    gap = np.maximum(gap, _min3(qb) - _max3(qa))
+    return np.maximum(gap, 0.0)
 
 
 def segment_distance(p1, q1, p2, q2) -> np.ndarray:
@@ -118,10 +150,12 @@ def segment_distance(p1, q1, p2, q2) -> np.ndarray:
 
 
 def triangle_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Exact distance (M,) between non-intersecting triangles A[m], B[m] (0 if they intersect is
-    not detected here: callers only use it as a clearance between faces known to be apart)."""
+    """Exact distance (M,) between triangles A[m] and B[m]: 0 if they intersect, else the
+    smallest corner–triangle or edge–edge distance."""
     m = len(A)
     best = np.full(m, np.inf)
+    if m == 0:
+        return best
     for i in range(3):  # 3 corners × 2 directions, 3 × 3 edge pairs: fixed small loops
         d, _ = point_triangle_distance(A[:, i], B[:, 0], B[:, 1], B[:, 2])
         best = np.minimum(best, d)
@@ -130,73 +164,76 @@ def triangle_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         for j in range(3):
             d = segment_distance(A[:, i], A[:, (i + 1) % 3], B[:, j], B[:, (j + 1) % 3])
             best = np.minimum(best, d)
+    best[triangle_pairs_intersect(A, B)] = 0.0
     return best
 
 
-def _knn_until(tree, centres, need_radius, k0, n):
-    """k-nearest query, doubling k for the rows whose k-th neighbour is still inside
-    need_radius (so that everything not returned is provably beyond it)."""
-    m = len(centres)
-    k = min(k0, n)
-    d, g = tree.query(centres, k=k)
-    d, g = d.reshape(m, k), g.reshape(m, k)
-    rows = [(np.arange(m), d, g)]
-    todo = np.flatnonzero(d[:, -1] < need_radius) if k < n else np.zeros(0, dtype=np.int64)
-    while len(todo) and k < n:
-        k = min(2 * k, n)
-        d2, g2 = tree.query(centres[todo], k=k)
-        d2, g2 = d2.reshape(len(todo), k), g2.reshape(len(todo), k)
-        rows.append((todo, d2, g2))
-        todo = todo[(d2[:, -1] < need_radius[todo])] if k < n else np.zeros(0, dtype=np.int64)
-    return rows, n
+def _size_buckets(r: np.ndarray, n_max: int = 6) -> np.ndarray:
+    """Bucket id per face radius, buckets spanning a factor 2 each (the last one open)."""
+    lo = max(float(r.min()), 1e-12)
+    return np.minimum(np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64), n_max - 1)
 
 
 def build_pairs(x, faces, sel, movable, radius):
     """Face pairs (i, j, gap) with i in sel, j any face sharing no vertex with i, at least one of
     them movable, and gap (a lower bound of their distance) below radius. Every pair not
-    returned is provably at least radius apart."""
+    returned is provably at least radius apart.
+
+    Broad phase: faces bucketed by circumradius (factor 2 per bucket); between a bucket of sel
+    and a bucket of all faces, centroid pairs within r_a + r_b + radius (cKDTree
+    sparse_distance_matrix), then the bounding-sphere gap, a separating-axis gap, and the exact
+    distance for pairs still closer than radius.
+    """
     nf = len(faces)
-    m = len(sel)
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
-    if m == 0 or nf < 2:
+    if len(sel) == 0 or nf < 2:
         return empty
     tri_all = x[faces]
     c_all, r_all = face_spheres(tri_all)
-    rmax = float(r_all.max())
-    tree = cKDTree(c_all)
-    need = r_all[sel] + rmax + radius
-    rows, _ = _knn_until(tree, c_all[sel], need, K_FACES + 1, nf)
-    # keep, for each row, only its last (largest-k) query
-    last = np.full(m, -1)
-    for q, (r_idx, _, _) in enumerate(rows):
-        last[r_idx] = q
+    axes, lo, hi = face_axes(tri_all)
+    in_sel = np.zeros(nf, dtype=bool)
+    in_sel[sel] = True
+    bid = _size_buckets(r_all)
+    groups_all = [np.flatnonzero(bid == b) for b in range(bid.max() + 1)]
+    sb = bid[sel]
     out_i, out_j, out_d = [], [], []
-    for q, (r_idx, d, g) in enumerate(rows):
-        keep = last[r_idx] == q
-        r_idx, d, g = r_idx[keep], d[keep], g[keep]
-        if len(r_idx) == 0:
-            continue
-        fs = faces[sel[r_idx]]
-        share = (faces[g][:, :, :, None] == fs[:, None, None, :]).any(axis=(2, 3))  # includes g == f
-        fi, kk = (~share).nonzero()
-        if len(fi) == 0:
-            continue
-        gg = g[fi, kk]
-        ff = sel[r_idx[fi]]
-        ok = movable[ff] | movable[gg]
-        ff, gg, dd = ff[ok], gg[ok], d[fi[ok], kk[ok]]
-        gap = dd - r_all[ff] - r_all[gg]
-        close = gap < radius
-        ff, gg, gap = ff[close], gg[close], gap[close]
-        A, B = tri_all[ff], tri_all[gg]
-        gap = np.maximum(gap, separation_lower_bound(A, B))
-        weak = gap < radius
-        if weak.any():
-            gap[weak] = np.maximum(gap[weak], triangle_distance(A[weak], B[weak]))
-        close = gap < radius
-        out_i.append(ff[close])
-        out_j.append(gg[close])
-        out_d.append(gap[close])
+    for a in np.unique(sb):
+        sa = sel[sb == a]
+        ta = cKDTree(c_all[sa])
+        ra = float(r_all[sa].max())
+        for gb in groups_all:
+            if len(gb) == 0:
+                continue
+            tb = cKDTree(c_all[gb])
+            rb = float(r_all[gb].max())
+            m = ta.sparse_distance_matrix(tb, ra + rb + radius, output_type="ndarray")
+            if len(m) == 0:
+                continue
+            ff, gg, dd = sa[m["i"]], gb[m["j"]], m["v"]
+            gap = dd - r_all[ff] - r_all[gg]
+            # each pair once: when both faces are in sel, keep the (low, high) orientation
+            ok = (gap < radius) & (movable[ff] | movable[gg]) & (~in_sel[gg] | (ff < gg))
+            ff, gg, gap = ff[ok], gg[ok], gap[ok]
+            if len(ff) == 0:
+                continue
+            fa, fb = faces[ff], faces[gg]
+            share = np.zeros(len(ff), dtype=bool)  # includes ff == gg
+            for u in range(3):
+                for w in range(3):
+                    share |= fa[:, u] == fb[:, w]
+            ff, gg, gap = ff[~share], gg[~share], gap[~share]
+            if len(ff) == 0:
+                continue
+            gap = np.maximum(
+                gap,
+                separation_lower_bound(
+                    tri_all[ff], tri_all[gg], (axes[ff], lo[ff], hi[ff]), (axes[gg], lo[gg], hi[gg])
+                ),
+            )
+            close = gap < radius
+            out_i.append(ff[close])
+            out_j.append(gg[close])
+            out_d.append(gap[close])
     if not out_i:
         return empty
     return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
@@ -211,4 +248,7 @@ def pair_gaps(x, faces, i, j) -> np.ndarray:
     c1, r1 = face_spheres(A)
     c2, r2 = face_spheres(B)
     gap = np.maximum(gap, np.linalg.norm(c1 - c2, axis=1) - r1 - r2)
-    return np.maximum(gap, triangle_distance(A, B))
+    weak = gap <= 0
+    if weak.any():
+        gap[weak] = triangle_distance(A[weak], B[weak])
+    return gap

@@ -47,6 +47,18 @@ class FoilParams:
         max=100.0,
         soft_max=10.0,
     )
+    refine_contact: bool = param(
+        True,
+        "During the contraction, split long edges of faces that touch the cloud (longer than "
+        "twice the snapping tolerance and the local point spacing), so the foil can follow "
+        "the points into cavities",
+    )
+    refine_max_factor: float = param(
+        3.0,
+        "Contact refinement stops when the foil has this many times the vertices of the "
+        "refined hull",
+        min=1.0, max=100.0, soft_max=10.0,
+    )
     # Pressure and external forces
     pr_in: float = param(
         0.5,

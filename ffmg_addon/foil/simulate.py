@@ -25,6 +25,9 @@ from . import collision, forces, mesh
 from .mesh import FoilError
 from .params import FoilParams
 
+# Safety skin (normalised units): faces keep at least this clearance from foreign points and
+# from faces they share no vertex with, so floating-point noise can never decide a crossing.
+SKIN = 1e-6
 # Largest turn of a face normal accepted in one iteration (cosine); larger turns halve the step.
 MAX_TURN_COS = 0.5
 # Smallest face area accepted after a step (normalised units²).
@@ -33,7 +36,9 @@ MIN_FACE_AREA = 1e-12
 BUDGET_CAP_STEPS = 3.0
 # Pair-list radius as a multiple of m_tol: face pairs farther apart are not listed, and a face's
 # rows are rebuilt before it has travelled half this far.
-PAIR_RADIUS_STEPS = 4.0
+PAIR_RADIUS_STEPS = 3.0
+# Contact refinement runs every this many iterations.
+REFINE_EVERY = 5
 
 
 @dataclass
@@ -52,6 +57,7 @@ class FoilState:
     n_points: int  # size of the original cloud (a sanity check on resume)
     flat: bool = False
     converged: bool = False
+    initial_vertices: int = 0
     test_vertices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     warnings: list = field(default_factory=list)
     _cache: object = field(default=None, repr=False, compare=False)
@@ -64,7 +70,7 @@ class FoilState:
         """Plain numpy arrays / numbers / strings (np.savez-able)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if not f.name.startswith("_")}
         d["warnings"] = np.array(self.warnings, dtype=str)
-        for k in ("iteration", "ramp", "n_points", "flat", "converged"):
+        for k in ("iteration", "ramp", "n_points", "flat", "converged", "initial_vertices"):
             d[k] = np.asarray(d[k])
         return d
 
@@ -84,6 +90,7 @@ class FoilState:
             n_points=int(g["n_points"]),
             flat=bool(g.get("flat", False)),
             converged=bool(g.get("converged", False)),
+            initial_vertices=int(g.get("initial_vertices", len(g["vertices"]))),
             test_vertices=g.get("test_vertices", np.zeros(0)).astype(np.int64),
             warnings=[str(w) for w in g.get("warnings", [])],
         )
@@ -137,15 +144,9 @@ class _Work:
         self.topology(state)
 
     def topology(self, state: FoilState):
+        self.connectivity(state)
         x, f = state.vertices, state.faces
         nv = len(x)
-        self.edges, self.face_edge = mesh.edge_topology(f, nv)
-        self.S = forces.edge_incidence(self.edges, nv)
-        self.T = forces.face_incidence(f, nv)
-        self.A = mesh.adjacency(self.edges, nv)
-        self.degree = np.asarray(self.A.sum(axis=1)).ravel()
-        self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
-        self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
         nf = len(f)
         self.r_point = np.zeros(nf)  # remaining point budget
         self.c_point = np.zeros(nf)  # point clearance at the last refresh
@@ -160,6 +161,21 @@ class _Work:
         self.built = np.zeros(nf, dtype=bool)
         self.mobility_dirty = True
         self.mobility = np.ones(nv)
+
+    def connectivity(self, state: FoilState):
+        x, f = state.vertices, state.faces
+        nv = len(x)
+        self.edges, self.face_edge = mesh.edge_topology(f, nv)
+        self.S = forces.edge_incidence(self.edges, nv)
+        self.T = forces.face_incidence(f, nv)
+        self.A = mesh.adjacency(self.edges, nv)
+        self.degree = np.asarray(self.A.sum(axis=1)).ravel()
+        self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
+        self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
+        # cloud point spacing (nearest-neighbour distance of each point), for refinement
+        if not hasattr(self, "spacing"):
+            dd, _ = self.tree.query(self.q, k=2)
+            self.spacing = dd[:, 1] if len(self.q) > 1 else np.ones(len(self.q))
 
     # -- per-vertex reductions over incident faces
     def vmin(self, per_face):
@@ -286,6 +302,7 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
         half=half,
         n_points=len(p),
         flat=flat,
+        initial_vertices=len(x),
         test_vertices=np.asarray(test_vertices, dtype=np.int64),
     )
     if flat:
@@ -432,7 +449,7 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         fsel = np.unique(fsel[useful])
         work.refresh_points(state, fsel)
         allowed = work.vmin(work.r_point)
-    _clamp(d, s, 0.999 * allowed)
+    _clamp(d, s, np.maximum(0.999 * allowed - SKIN, 0.0))
 
     # ---- quality: no face turns over or collapses in one step (halve, then hold)
     moved = np.flatnonzero((d != 0).any(axis=1))
@@ -454,7 +471,7 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     m_f = _face_motion(d, f)[0]
     stale = movable & (~work.built | (work.travel + m_f >= 0.5 * work.pair_radius))
     work.rebuild_pairs(state, np.flatnonzero(stale), movable)
-    rel = _guard_pairs(state, work, d)
+    rel, flagged = _guard_pairs(state, work, d)
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
     x += d
     spend = disp[f].max(axis=1)
@@ -462,6 +479,10 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     np.maximum(work.r_point, 0.0, out=work.r_point)
     work.pacc += rel
     work.travel += spend
+    if flagged.any():  # verified at the new positions: start their accounts afresh
+        kf = np.flatnonzero(flagged)
+        work.pdist[kf] = collision.pair_gaps(x, f, work.pi[kf], work.pj[kf])
+        work.pacc[kf] = 0.0
 
     # ---- adaptive snapping (Step 4)
     snap_disp = np.zeros(nv)
@@ -470,6 +491,8 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     total = np.maximum(disp, snap_disp)
     max_disp = float(total.max()) if nv else 0.0
     state.iteration = k
+    if params.refine_contact and k % REFINE_EVERY == 0:
+        _refine_contact(state, work, params)
     if state.ramp >= 1.0 and max_disp < params.deformation_tolerance:
         state.converged = True
     tv = state.test_vertices
@@ -482,6 +505,122 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         "omega_max": omega_max,
     }
     return _stats(state, work, state.to_cloud(), max_disp, extra)
+
+
+def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
+    """Split long edges of faces in contact (a foreign point closer than m_tol) where the edge
+    is longer than twice the snapping tolerance and than twice the local point spacing, so the
+    foil can follow the points into cavities. Conforming 2→4 splits of the two faces of each
+    edge, at most one split edge per face per round: the surface (as a set) does not change, so
+    every guarantee carries over; budgets and pair lists are inherited by the sub-faces.
+    Returns the number of edges split."""
+    x, f = state.vertices, state.faces
+    nv, nf = len(x), len(f)
+    cap_v = int(params.refine_max_factor * state.initial_vertices)
+    if nv >= cap_v:
+        return 0
+    e = work.edges
+    fe = work.face_edge
+    contact = (work.r_point < params.m_tol) & ~state.fixed[f].all(axis=1)
+    ce = np.unique(fe[contact].ravel())
+    if len(ce) == 0:
+        return 0
+    a, b = x[e[ce, 0]], x[e[ce, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    _, near = work.tree.query(0.5 * (a + b))
+    long_ = (length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near])
+    ce, length = ce[long_], length[long_]
+    if len(ce) == 0:
+        return 0
+    # one split edge per face: an edge is taken if it is the longest candidate of both faces
+    elen = np.full(len(e), -1.0)
+    elen[ce] = length + 1e-12 * ce / len(e)  # deterministic ties
+    best = np.argmax(elen[fe], axis=1)
+    best_edge = fe[np.arange(nf), best]
+    votes = np.bincount(best_edge[elen[best_edge] > 0], minlength=len(e))
+    take = np.flatnonzero(votes == 2)
+    room = cap_v - nv
+    if len(take) > room:
+        take = np.sort(take[np.argsort(-elen[take])[:room]])
+    if len(take) == 0:
+        return 0
+    # the two faces of each taken edge, with the local corner index of the edge
+    slot = np.flatnonzero(np.isin(fe.ravel(), take))
+    fi, k = slot // 3, slot % 3
+    eid = fe[fi, k]
+    order = np.argsort(eid, kind="stable")
+    fi, k, eid = fi[order], k[order], eid[order]
+    m_id = nv + np.searchsorted(take, eid)
+    va, vb, vc = f[fi, k], f[fi, (k + 1) % 3], f[fi, (k + 2) % 3]
+    new_x = 0.5 * (x[e[take, 0]] + x[e[take, 1]])
+    child1 = np.stack([va, m_id, vc], axis=1)
+    child2 = np.stack([m_id, vb, vc], axis=1)
+    faces = f.copy()
+    faces[fi] = child1
+    faces = np.concatenate([faces, child2])
+    parent = np.concatenate([np.arange(nf), fi])  # parent face of every face
+    x_new = np.concatenate([x, new_x])
+    # rest lengths: old edges keep theirs, the halves of a split edge get half of it, the new
+    # spokes start at their current length
+    nv2 = len(x_new)
+    new_edges, _ = mesh.edge_topology(faces, nv2)
+    new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
+    old_key = e[:, 0] * np.int64(nv2) + e[:, 1]
+    rest = np.linalg.norm(x_new[new_edges[:, 1]] - x_new[new_edges[:, 0]], axis=1)
+    pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
+    same = old_key[pos] == new_key
+    rest[same] = state.rest[pos[same]]
+    mids = nv + np.arange(len(take))
+    for end in (0, 1):
+        rest[np.searchsorted(new_key, e[take, end] * np.int64(nv2) + mids)] = 0.5 * state.rest[take]
+    state.vertices = x_new
+    state.faces = faces
+    state.fixed = np.concatenate([state.fixed, np.zeros(len(take), dtype=bool)])
+    state.point_id = np.concatenate([state.point_id, np.full(len(take), -1, dtype=np.int64)])
+    state.rest = rest
+    # caches: a sub-face lies inside its parent, so it inherits the parent's point budget,
+    # travel and pair rows (every bound on the parent's points holds for the sub-face's)
+    nf2 = len(faces)
+    for name in ("r_point", "c_point", "age", "travel", "built"):
+        setattr(work, name, getattr(work, name)[parent])
+    child_of = np.full(nf, -1)
+    child_of[fi] = np.arange(nf, nf2)
+    pi, pj = work.pi, work.pj
+    si, sj = child_of[pi] >= 0, child_of[pj] >= 0
+    sb = si & sj
+    work.pi = np.concatenate([pi, child_of[pi[si]], pi[sj], child_of[pi[sb]]])
+    work.pj = np.concatenate([pj, pj[si], child_of[pj[sj]], child_of[pj[sb]]])
+    work.pdist = np.concatenate([work.pdist, work.pdist[si], work.pdist[sj], work.pdist[sb]])
+    work.pacc = np.concatenate([work.pacc, work.pacc[si], work.pacc[sj], work.pacc[sb]])
+    work.connectivity(state)
+    # a sub-face may no longer share a vertex with a face that touched its parent: list those
+    # pairs with fresh gaps
+    kids = np.concatenate([fi, np.arange(nf, nf2)])
+    corners = f[parent[kids]].ravel()
+    owner = np.repeat(kids, 3)
+    slots = _incident_slots(work, corners)
+    cnt = work.vf_ptr[corners + 1] - work.vf_ptr[corners]
+    ci, cj = np.repeat(owner, cnt), work.vf[slots]
+    # ... and the siblings of those (a neighbour split too may have moved off the corner)
+    sib = np.where(parent[cj] != cj, parent[cj], child_of[np.minimum(cj, nf - 1)])
+    sib = np.where((cj < nf) & (child_of[np.minimum(cj, nf - 1)] < 0), -1, sib)
+    has = sib >= 0
+    ci, cj = np.concatenate([ci, ci[has]]), np.concatenate([cj, sib[has]])
+    fa, fb = faces[ci], faces[cj]
+    share = np.zeros(len(ci), dtype=bool)
+    for u in range(3):
+        for w in range(3):
+            share |= fa[:, u] == fb[:, w]
+    ci, cj = ci[~share], cj[~share]
+    if len(ci):
+        key = np.unique(np.minimum(ci, cj) * np.int64(nf2) + np.maximum(ci, cj))
+        lo, hi = key // nf2, key % nf2
+        work.pi = np.concatenate([work.pi, lo])
+        work.pj = np.concatenate([work.pj, hi])
+        work.pdist = np.concatenate([work.pdist, collision.pair_gaps(state.vertices, faces, lo, hi)])
+        work.pacc = np.concatenate([work.pacc, np.zeros(len(lo))])
+    work.mobility_dirty = True
+    return len(take)
 
 
 def _clamp(d, s, lim):
@@ -509,39 +648,34 @@ def _pair_motion(d, f, pi, pj):
     return np.minimum(rel, m[pi] + m[pj])
 
 
-def _guard_pairs(state: FoilState, work: _Work, d: np.ndarray) -> np.ndarray:
-    """Clamp d so every listed pair's accumulated relative motion stays below its gap.
-    Returns the relative motion per pair of the final d."""
+def _guard_pairs(state: FoilState, work: _Work, d: np.ndarray):
+    """Make the move d safe for the listed face pairs.
+
+    A pair whose accumulated relative motion (plus this step's bound) stays below its gap
+    cannot have met (continuous argument). The others (the flagged pairs) are tested exactly at
+    the end of the step; the vertices of intersecting pairs are held back (d = 0) and the test
+    repeats, so no listed pair intersects after the step. Returns (rel, flagged)."""
     f = state.faces
-    if len(work.pi) == 0:
-        return np.zeros(0)
-    rel = _pair_motion(d, f, work.pi, work.pj)
-    viol = work.pacc + rel >= 0.999 * work.pdist
-    if viol.any():  # first, a fresh distance may show there is room after all
-        k = np.flatnonzero(viol)
-        work.pdist[k] = collision.pair_gaps(state.vertices, f, work.pi[k], work.pj[k])
-        work.pacc[k] = 0.0
-        viol = work.pacc + rel >= 0.999 * work.pdist
-    rounds = 0
-    while viol.any():
-        rounds += 1
-        k = np.flatnonzero(viol)
-        room = np.maximum(work.pdist[k] - work.pacc[k], 0.0) * 0.499
-        lim = np.full(len(d), np.inf)
-        if rounds > 6:
-            room[:] = 0.0
-        for side in (work.pi[k], work.pj[k]):
-            for c in range(3):
-                np.minimum.at(lim, f[side, c], room)
-        s = np.sqrt(np.einsum("ij,ij->i", d, d))
-        _clamp(d, s, lim)
-        if rounds > 12:
-            d[:] = 0.0
+    npairs = len(work.pi)
+    if npairs == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    x = state.vertices
+    for rounds in range(10):
         rel = _pair_motion(d, f, work.pi, work.pj)
-        viol = work.pacc + rel >= 0.999 * work.pdist
-        if rounds > 12:
-            break
-    return rel
+        flagged = (rel > 0) & (work.pacc + rel >= 0.999 * work.pdist - SKIN)
+        k = np.flatnonzero(flagged)
+        if len(k) == 0:
+            return rel, flagged
+        gap = collision.pair_gaps(x + d, f, work.pi[k], work.pj[k])
+        hit = gap < SKIN
+        if not hit.any():
+            return rel, flagged
+        held = np.unique(np.concatenate([f[work.pi[k[hit]]].ravel(), f[work.pj[k[hit]]].ravel()]))
+        d[held] = 0.0
+        if rounds == 8:
+            d[:] = 0.0
+    rel = _pair_motion(d, f, work.pi, work.pj)
+    return rel, (rel > 0) & (work.pacc + rel >= 0.999 * work.pdist - SKIN)
 
 
 def _incident_slots(work: _Work, verts: np.ndarray) -> np.ndarray:
@@ -616,7 +750,7 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         cp = collision.point_clearance(tri_old, state.point_id[f[fi]], work.tree, work.q, work.cap, extra=pt[owner])
         _, a_new, u_new = forces.face_geometry(xn, f[fi])
         good = (
-            (cp > dist[owner] * 1.001)
+            (cp > dist[owner] * 1.001 + SKIN)
             & (work.travel[fi] + dist[owner] < 0.5 * work.pair_radius)
             & (a_new > MIN_FACE_AREA)
             & (np.einsum("ij,ij->i", u_new, unit_ref[fi]) > MAX_TURN_COS)
@@ -627,12 +761,14 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         if len(work.pi) and okv.any():
             ms = np.zeros(len(f))
             ms[fi] = np.where(okv[owner], dist[owner], 0.0)
-            bad = work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist
+            bad = (ms[work.pi] + ms[work.pj] > 0) & (work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist - SKIN)
             if bad.any():  # a fresh distance may show there is room after all
                 kb = np.flatnonzero(bad)
                 work.pdist[kb] = collision.pair_gaps(x, f, work.pi[kb], work.pj[kb])
                 work.pacc[kb] = 0.0
-                bad = work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist
+                bad = (ms[work.pi] + ms[work.pj] > 0) & (
+                    work.pacc + ms[work.pi] + ms[work.pj] >= 0.999 * work.pdist - SKIN
+                )
             if bad.any():
                 bf = np.zeros(len(f), dtype=bool)
                 bf[work.pi[bad]] = True

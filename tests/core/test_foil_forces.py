@@ -1,0 +1,128 @@
+"""Forces, smoothing and the CFL estimate of the foil against hand-computed values."""
+
+import numpy as np
+import pytest
+
+from ffmg_addon.foil import forces, mesh
+
+TET = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])  # outward
+
+
+def _edges(faces, n):
+    e, _ = mesh.edge_topology(faces, n)
+    return e
+
+
+def test_single_edge_force_hand_computed():
+    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    edges = np.array([[0, 1]])
+    S = forces.edge_incidence(edges, 2)
+    # rest 1.5, length 2: strain 1/3 below max_strain: f0 = k * (1/3) * (+x), f1 = -f0
+    f, kappa = forces.elastic_forces(x, edges, np.array([1.5]), S, 0.3, 0.7, 10.0)
+    assert f[0] == pytest.approx([0.1, 0, 0])
+    assert f[1] == pytest.approx([-0.1, 0, 0])
+    # tangent bound: max(k/L, |g|/l) = max(0.2, 0.05)
+    assert kappa[0] == pytest.approx(0.2)
+
+
+def test_strain_stiffening_beyond_max_strain():
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    edges = np.array([[0, 1]])
+    S = forces.edge_incidence(edges, 2)
+    # rest 1, strain 2 > 0.7: g = k (0.7 + 10 (2 - 0.7)) = 0.01 * 13.7
+    f, kappa = forces.elastic_forces(x, edges, np.array([1.0]), S, 0.01, 0.7, 10.0)
+    assert f[0] == pytest.approx([0, 0.137, 0])
+    assert kappa[0] == pytest.approx(0.1)  # slope k * strain_factor / L
+    # compression: rest 6, length 3, strain -0.5: pushes apart with 0.005
+    f, _ = forces.elastic_forces(x, edges, np.array([6.0]), S, 0.01, 0.7, 10.0)
+    assert f[0] == pytest.approx([0, -0.005, 0])
+
+
+def test_elastic_forces_tetrahedron_balance_and_value():
+    e = _edges(TET_FACES, 4)
+    S = forces.edge_incidence(e, 4)
+    rest = np.linalg.norm(TET[e[:, 1]] - TET[e[:, 0]], axis=1) * 0.5  # every edge stretched 2x
+    f, _ = forces.elastic_forces(TET, e, rest, S, 1.0, 10.0, 10.0)
+    assert np.abs(f.sum(axis=0)).max() < 1e-12  # action = reaction
+    # vertex 0: three unit edges of strain 1 toward +x, +y, +z
+    assert f[0] == pytest.approx([1.0, 1.0, 1.0])
+
+
+def test_pressure_norm_tetrahedron():
+    T = forces.face_incidence(TET_FACES, 4)
+    f = forces.pressure_forces(TET, TET_FACES, T, -2.0, "NORM")
+    # closed surface: sum of n_f A_f vanishes, so the net force does too
+    assert np.abs(f.sum(axis=0)).max() < 1e-12
+    # vertex 0 lies on the three axis faces (area 1/2, normals -x, -y, -z): p n A / 3 each
+    assert f[0] == pytest.approx([2.0 / 6, 2.0 / 6, 2.0 / 6])
+    # and vertex 1 on two axis faces and the slanted one (area sqrt(3)/2, normal (1,1,1)/sqrt3)
+    expect = -2.0 * (0.5 * np.array([0, -1, 0]) + 0.5 * np.array([0, 0, -1]) + 0.5 * np.ones(3)) / 3
+    assert f[1] == pytest.approx(expect)
+
+
+def test_pressure_towards_centres():
+    T = forces.face_incidence(TET_FACES, 4)
+    _, area, _ = forces.face_geometry(TET, TET_FACES)
+    va = forces.vertex_areas(area, T)
+    com = np.array([0.25, 0.25, 0.25])
+    f = forces.pressure_forces(TET, TET_FACES, T, -3.0, "GLOBAL_COM", com=com)
+    for i in range(4):
+        d = com - TET[i]
+        assert f[i] == pytest.approx(3.0 * va[i] * d / np.linalg.norm(d))
+    local = TET + np.array([0.0, 0.0, -1.0])  # local centres straight below each vertex
+    f = forces.pressure_forces(TET, TET_FACES, T, -1.0, "LOCAL_COM", local_centres=local)
+    assert f[:, :2] == pytest.approx(np.zeros((4, 2)))
+    assert (f[:, 2] < 0).all()
+    # expansion when PR_in > PR_out
+    f = forces.pressure_forces(TET, TET_FACES, T, +1.0, "GLOBAL_COM", com=com)
+    assert np.einsum("ij,ij->i", f, TET - com).min() > 0
+
+
+def test_vertex_areas_sum_to_area():
+    T = forces.face_incidence(TET_FACES, 4)
+    _, area, _ = forces.face_geometry(TET, TET_FACES)
+    assert forces.vertex_areas(area, T).sum() == pytest.approx(area.sum())
+    assert area.sum() == pytest.approx(1.5 + np.sqrt(3) / 2)
+
+
+def test_laplacian_smoothing_paper_form():
+    # a vertex of degree 3 at the origin with neighbours at unit axes; λ = 0.1:
+    # u' = u + λ Σ (u_j - u_i) = 0.1 (1, 1, 1); the fixed vertices do not move
+    e = _edges(TET_FACES, 4)
+    A = mesh.adjacency(e, 4)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    free = np.array([True, False, False, False])
+    y = forces.laplacian_step(TET, A, deg, 0.1, free)
+    assert y[0] == pytest.approx([0.1, 0.1, 0.1])
+    assert np.array_equal(y[1:], TET[1:])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cfl_gershgorin_bounds_the_spectrum(seed):
+    rng = np.random.default_rng(seed)
+    x = TET + rng.normal(scale=0.1, size=TET.shape)
+    # an octahedron-ish small system: the tetrahedron plus noise, strained edges
+    e = _edges(TET_FACES, 4)
+    rest = np.linalg.norm(TET[e[:, 1]] - TET[e[:, 0]], axis=1) * rng.uniform(0.6, 1.4, len(e))
+    k, ms, sf = 0.05, 0.3, 10.0
+    S = forces.edge_incidence(e, 4)
+    _, kappa = forces.elastic_forces(x, e, rest, S, k, ms, sf)
+    c = rng.uniform(0.5, 2.0, 4)  # per-vertex damping
+    rates = forces.gershgorin_rates(kappa, e, 4, c)
+    K = forces.stiffness_matrix(x, e, rest, k, ms, sf)
+    cm = np.repeat(1.0 / np.sqrt(c), 3)
+    lam = np.linalg.eigvalsh(cm[:, None] * K * cm[None, :])  # spectrum of C^-1 K
+    top = np.abs(lam).max()
+    assert rates.max() >= top * (1 - 1e-12)
+    assert rates.max() <= 6 * top  # a useful, not absurd, bound
+    # the stiffness matrix is the negative Jacobian of the elastic forces
+    h = 1e-6
+    J = np.zeros((12, 12))
+    for j in range(12):
+        dx = np.zeros(12)
+        dx[j] = h
+        fp, _ = forces.elastic_forces(x + dx.reshape(4, 3), e, rest, S, k, ms, sf)
+        fm, _ = forces.elastic_forces(x - dx.reshape(4, 3), e, rest, S, k, ms, sf)
+        J[:, j] = (fp - fm).ravel() / (2 * h)
+    assert np.allclose(-J, K, atol=1e-6)

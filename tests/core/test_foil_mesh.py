@@ -1,0 +1,85 @@
+"""Steps 1 and 2: normalisation, the oriented hull, conforming refinement."""
+
+import numpy as np
+import pytest
+
+from ffmg_addon.foil import FoilParams, start
+from ffmg_addon.foil import mesh as fm
+from ffmg_addon.geometry import is_closed_manifold, is_consistently_oriented, volume
+
+
+def _cloud(seed=0, n=300):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, 3)) * [3.0, 1.0, 0.2] + [10.0, -5.0, 1.0]
+
+
+def test_normalisation_maps_each_axis_to_unit_box():
+    p = _cloud()
+    c, h = fm.normalisation(p)
+    q = (p - c) / h
+    assert q.min(axis=0) == pytest.approx([-1, -1, -1])
+    assert q.max(axis=0) == pytest.approx([1, 1, 1])
+
+
+def test_hull_is_outward_and_on_cloud_points():
+    q = fm.unique_points(np.random.default_rng(3).uniform(-1, 1, size=(200, 3)))
+    x, faces, pid, flat = fm.initial_hull(q, 0.04)
+    assert not flat
+    assert is_closed_manifold(faces) and is_consistently_oriented(faces)
+    assert volume(x, faces) > 0
+    assert np.array_equal(x, q[pid])
+
+
+@pytest.mark.parametrize("levels", [0, 1, 2, 3])
+def test_uniform_subdivision_counts(levels):
+    q = fm.unique_points(np.random.default_rng(4).uniform(-1, 1, size=(100, 3)))
+    x, faces, pid, _ = fm.initial_hull(q, 0.04)
+    f0 = len(faces)
+    x2, f2 = fm.refine_hull(x, faces, levels, 0.0, 2.0, pid >= 0)
+    assert len(f2) == f0 * 4**levels
+    assert len(x2) == len(f2) // 2 + 2  # Euler: closed genus-0 triangle mesh
+    assert is_closed_manifold(f2) and is_consistently_oriented(f2)
+    assert volume(x2, f2) == pytest.approx(volume(x, faces))  # midpoints lie on the hull
+    # no duplicated vertices (edge midpoints shared by both faces)
+    assert len(np.unique(np.round(x2, 12), axis=0)) == len(x2)
+
+
+def test_adaptive_refinement_is_conforming_and_denser_near_hull_vertices():
+    q = fm.unique_points(np.random.default_rng(5).uniform(-1, 1, size=(60, 3)))
+    x, faces, pid, _ = fm.initial_hull(q, 0.04)
+    x2, f2 = fm.refine_hull(x, faces, 3, 0.2, 3.0, pid >= 0)
+    assert len(f2) < len(faces) * 64
+    assert is_closed_manifold(f2) and is_consistently_oriented(f2)
+    assert volume(x2, f2) == pytest.approx(volume(x, faces))
+
+
+def test_split_marked_single_edge_green_split():
+    x = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    e, fe = fm.edge_topology(faces, 4)
+    marked = np.zeros(len(e), dtype=bool)
+    marked[np.flatnonzero((e[:, 0] == 0) & (e[:, 1] == 1))] = True
+    x2, f2, parent = fm.split_marked(x, faces, marked, e, fe)
+    assert len(x2) == 5 and len(f2) == 6
+    assert x2[4] == pytest.approx([0.5, 0, 0])
+    assert is_closed_manifold(f2) and is_consistently_oriented(f2)
+    assert volume(x2, f2) == pytest.approx(1 / 6)
+
+
+def test_start_fixes_hull_vertices_and_lifts_the_rest():
+    p = _cloud(6)
+    st = start(p, FoilParams(subdivision_level=2))
+    assert st.fixed.sum() == (st.point_id >= 0).sum() > 4
+    c, h = fm.normalisation(p)
+    q = (p - c) / h
+    hull_pts = q[np.unique(st.point_id[st.fixed])]
+    assert np.allclose(np.sort(st.vertices[st.fixed], axis=0), np.sort(hull_pts, axis=0))
+    assert is_closed_manifold(st.faces) and is_consistently_oriented(st.faces)
+    # fixed vertices map back exactly onto cloud points
+    y = st.to_cloud(st.vertices[st.fixed])
+    d = np.linalg.norm(y[:, None, :] - p[None, :, :], axis=2).min(axis=1)
+    assert d.max() < 1e-9
+    # free vertices were lifted off the hull a little: the refined hull encloses more
+    from scipy.spatial import ConvexHull
+
+    assert volume(st.to_cloud(), st.faces) > ConvexHull(p).volume
