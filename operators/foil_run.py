@@ -195,12 +195,17 @@ class FoilRun:
 
         new_frames = [full(x) for x in self.positions]
         if self.record is None:
-            mesh = mesh_from_arrays(f"{self.cloud_obj.name} Foil", full(self.hull), faces)
+            try:  # the cloud may have been deleted while a modal run went on
+                cloud_name = self.cloud_obj.name
+            except ReferenceError:
+                self.cloud_obj, cloud_name = None, "Cloud"
+            mesh = mesh_from_arrays(f"{cloud_name} Foil", full(self.hull), faces)
             mesh.materials.append(foil_material())
             foil_obj = bpy.data.objects.new(mesh.name, mesh)
             collection = getattr(context, "collection", None) or context.scene.collection
             collection.objects.link(foil_obj)
-            foil_obj[CLOUD_KEY] = self.cloud_obj
+            if self.cloud_obj is not None:
+                foil_obj[CLOUD_KEY] = self.cloud_obj
             foil_obj.show_wire = True
             for other in context.view_layer.objects:
                 other.select_set(False)
@@ -316,7 +321,11 @@ class _FoilModal:
     def _end(self, context, stopped: bool):
         self._abort(context)
         run = self._run
-        foil = run.finish(context, self._target(context))
+        try:
+            foil = run.finish(context, self._target(context))
+        except ReferenceError:
+            self.report({"ERROR"}, "The foil was deleted while it ran: nothing was written")
+            return {"CANCELLED"}
         if stopped:
             self.report({"WARNING"}, run.summary(foil, stopped=True) + ": the foil is kept and plays back")
         else:
@@ -376,10 +385,10 @@ class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
     )
 
     def _target(self, context):
-        return context.active_object
+        return self._foil  # chosen when the step started (the selection may change during a modal run)
 
     def _prepare(self, context):
-        foil = context.active_object
+        foil = self._foil = context.active_object
         if not is_foil(foil):
             raise FoilError("The active object is not a foil made by FFMG: run the foil first")
         if foil.mode != "OBJECT":
