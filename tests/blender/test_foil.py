@@ -194,6 +194,8 @@ def test_save_reload_and_step(extension, run, tmp_path):
     foil = bpy.data.objects[name]
     _check_frames(bpy.context.scene, foil, {**captured, **more}, 5)
     assert len(foil.data.shape_keys.key_blocks) == k_last + 3
+    for prop in ("ffmg_volume", "ffmg_fixed_vertices"):
+        assert len(compat.keys_of(compat.find_fcurve(foil, f'["{prop}"]'))) == k_last + 3
 
 
 def test_cancelled_modal_run_leaves_a_valid_foil(extension, clean_scene):
