@@ -187,7 +187,7 @@ def bench_run(ffmg, n_points: int, subdivision: int, iterations: int, repeats: i
     points = foil_run.world_vertices(cloud)
     params = dataclasses.replace(foil_run.foil_params(scene))
     # alternate the two, take the best of each: the machine is shared, wall times are noisy
-    core, operator, core_cpu, operator_cpu, finish = [], [], [], [], []
+    core, operator, core_cpu, operator_cpu, finish, timings, sim = [], [], [], [], [], [], []
     for _ in range(repeats):
         t, c = time.perf_counter(), time.process_time()
         res = foil.wrap(points, params)
@@ -203,6 +203,8 @@ def bench_run(ffmg, n_points: int, subdivision: int, iterations: int, repeats: i
         operator.append(time.perf_counter() - t)
         operator_cpu.append(time.process_time() - c)
         finish.append(run.write_seconds)
+        timings.append(run.timings)
+        sim.append(run.seconds)
         assert obj["ffmg_iterations"] == res.iterations
     bpy.context.view_layer.objects.active = cloud
     t = time.perf_counter()
@@ -217,6 +219,12 @@ def bench_run(ffmg, n_points: int, subdivision: int, iterations: int, repeats: i
     print(f"run_core_wrap_cpu_s: {min(core_cpu):.3f}")
     print(f"run_foil_cpu_s: {min(operator_cpu):.3f}")
     print(f"run_finish_s: {min(finish):.3f}  (frames, curves, state, enclosure and intersection checks)")
+    best = int(np.argmin(operator))
+    print(f"run_simulation_s: {sim[best]:.3f}  (start and every iteration, inside run_foil)")
+    print(f"run_keying_s: {timings[best]['keying']:.4f}  (shape keys, eval_time and history curves)")
+    print(f"run_state_s: {timings[best]['state']:.4f}  (state, cloud, history stored on the foil)")
+    print(f"run_checks_s: {timings[best]['checks']:.4f}  (enclosure and self-intersection of the result)")
+    print(f"run_keying_share: {timings[best]['keying'] / sim[best]:.4f}  (keying / simulation)")
     print(f"run_operator_call_s: {via_ops:.3f}  (bpy.ops.ffmg.run_foil once, for reference)")
     print(f"run_ratio_to_core: {min(operator) / min(core):.2f}")
     print(f"run_ratio_to_core_cpu: {min(operator_cpu) / min(core_cpu):.2f}")

@@ -217,12 +217,15 @@ class FoilRun:
         frames.append_frames(foil_obj, new_frames, self.frame_start)
         history = self._history()
         frames.key_history(foil_obj, history, self.frame_start)
+        t1 = time.perf_counter()
         FoilRecord(self.state, self.points, history, self._tests(), self.frame_start, births).save(foil_obj)
+        t2 = time.perf_counter()
         final = self.state.to_cloud()
         inside = enclosed(final, self.state.faces, self.points)
         foil_obj["ffmg_iterations"] = int(self.state.iteration)
         foil_obj["ffmg_enclosed_fraction"] = float(inside.mean())
         foil_obj["ffmg_self_intersections"] = int(len(self_intersections(final, self.state.faces)))
+        self.timings = {"keying": t1 - t0, "state": t2 - t1, "checks": time.perf_counter() - t2}
         foil_obj["ffmg_converged"] = bool(self.state.converged)
         context.scene.frame_end = self.frame_start + self.state.iteration
         context.scene.frame_set(context.scene.frame_end)  # show the result
