@@ -217,6 +217,23 @@ def run(out: str, quick: bool) -> dict:
     stages.done("video", t, f"rendered {last + 1} frames to ffmg_foil.mp4")
 
     t = time.perf_counter()
+    # Stills for the user's guide, with the camera and light render_video set up.
+    render = scene.render
+    render.image_settings.file_format = "PNG"
+    for name, frame, show_foil in (
+        ("still_focal_body.png", last, False),
+        ("still_hull.png", 0, True),
+        ("still_foil.png", last, True),
+    ):
+        scene.frame_set(scene.frame_start + frame)
+        foil.hide_render = not show_foil
+        render.filepath = os.path.join(out, name)
+        bpy.ops.render.render(write_still=True)
+    foil.hide_render = False
+    scene.frame_set(scene.frame_start + last)
+    stages.done("stills", t, "rendered stills of the focal body, the refined hull and the final foil")
+
+    t = time.perf_counter()
     bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "ffmg_demo.blend"))
     stages.done("blend", t, "saved ffmg_demo.blend")
     return summary
