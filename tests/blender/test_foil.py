@@ -243,6 +243,25 @@ def test_validate_foil_agrees_with_independent_checks(extension, run):
     assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
     attr = foil.data.color_attributes["ffmg_curvature"]
     assert attr.domain == "POINT" and len(attr.data) == len(foil.data.vertices)
+    # red where concave: compare with the umbrella operator's sign along the vertex normal
+    rgba = np.empty(len(attr.data) * 4, dtype=np.float32)
+    attr.data.foreach_get("color", rgba)
+    rgba = rgba.reshape(-1, 4)
+    verts, _ = _evaluated(foil)
+    a, b, c = (verts[faces[:, i]] for i in range(3))
+    normals = np.zeros_like(verts)
+    for i in range(3):
+        np.add.at(normals, faces[:, i], np.cross(b - a, c - a))
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    nb_sum, deg = np.zeros_like(verts), np.zeros(len(verts))
+    for u, v in ((0, 1), (1, 0)):
+        np.add.at(nb_sum, edges[:, u], verts[edges[:, v]])
+        np.add.at(deg, edges[:, u], 1)
+    umbrella = np.einsum("ij,ij->i", nb_sum / deg[:, None] - verts, normals)  # > 0: concave
+    shade = rgba[:, 0] - rgba[:, 2]  # > 0: drawn red (concave)
+    clear = (np.abs(shade) > 0.5) & (np.abs(umbrella) > np.percentile(np.abs(umbrella), 50))
+    assert clear.sum() > 10 and (shade[clear] > 0).any() and (shade[clear] < 0).any()
+    assert np.mean(np.sign(shade[clear]) == np.sign(umbrella[clear])) > 0.9
     # move the cloud so part of it pokes out; the foil must see it (its cloud object, now)
     cloud.location.x += 1.5
     bpy.context.view_layer.update()
