@@ -104,10 +104,13 @@ def measure(vertices, faces, points, hull: dict | None = None, intersections: bo
         return {"dist_mean": d["mean"] / diag, "dist_max": d["max"] / diag, "dist_area_mean": d["area_mean"] / diag}
 
     def inter():
-        return {
-            "self_intersections": int(len(geometry.self_intersections(v, f))),
-            "folds": int(len(geometry.adjacent_intersections(v, f))),
-        }
+        n = int(len(geometry.self_intersections(v, f)))
+        d = {"self_intersections": n, "folds": int(len(geometry.adjacent_intersections(v, f)))}
+        if n:
+            # The default test counts near-zero signed volumes (relative 1e-12) as zero, so sliver
+            # faces can read as touching; the count with exact signs tells real crossings apart.
+            d["self_intersections_eps0"] = int(len(geometry.self_intersections(v, f, eps=0.0)))
+        return d
 
     _timed(out, "topology", topology)
     _timed(out, "enclosure", enclosure)

@@ -466,15 +466,16 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
             plan.add("main", (c, "cgal"), dict(base, method="cgal", alpha_div=20.0), overhead=2.5)
         plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0, budget=ffmg_budget)
     if not a.no_optics:
-        runs = [["--rays", "20000", "--repeat", "1"]] if q else [["--repeat", "3"], *_optics_scale()]
-        for args in runs:
-            rays = int(args[args.index("--rays") + 1]) if "--rays" in args else 200_000
-            plan.add("optics", tuple(args), {"kind": "optics", "args": args}, overhead=5.0 + rays / 1e6 * 60)
+        # (arguments, nominal seconds measured here): with bpy the script also times Blender's BVHTree and
+        # the cast_rays operator; repeat 1 because its default of 3 takes ~80 s at 200k rays.
+        runs = [(["--rays", "20000", "--repeat", "1"], 10.0)] if q else _optics_runs()
+        for args, nominal in runs:
+            plan.add("optics", tuple(args), {"kind": "optics", "args": args}, overhead=nominal)
     if not a.no_scaling:
         scale_budget = 2.0 if q else 25.0
-        sizes = [1_000, 10_000] if q else [1_000, 10_000, 100_000, 1_000_000]
         sample = 20_000
-        for n in sizes:
+
+        def size_case(n):
             base = {
                 "kind": "wrap",
                 "cloud": "star",
@@ -489,8 +490,8 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
                 cg = {k: v for k, v in base.items() if k != "params"}
                 plan.add("scale_n", (n, "cgal"), dict(cg, method="cgal", alpha_div=20.0), overhead=oh + n / 1e5 * 2)
             plan.add("scale_n", (n, "ffmg"), dict(base, method="ffmg"), overhead=oh + n / 1e5 * 3, budget=scale_budget)
-        levels = [2, 3] if q else [2, 3, 4, 5, 6]
-        for lv in levels:
+
+        def level_case(lv):
             task = {
                 "kind": "wrap",
                 "cloud": "star",
@@ -501,8 +502,13 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
                 "measure": "full" if lv <= 4 else "light",
                 "enclosure_sample": sample,
             }
-            oh = 4.0 * 2 ** max(0, lv - 3)
-            plan.add("scale_v", ("ffmg", lv), task, overhead=oh, budget=scale_budget)
+            plan.add("scale_v", ("ffmg", lv), task, overhead=4.0 * 2 ** max(0, lv - 3), budget=scale_budget)
+
+        # Cheap cases first, the biggest (10⁶ points, ~55k and ~220k vertices) last: they get what is left.
+        for n in [1_000, 10_000] if q else [1_000, 10_000, 100_000]:
+            size_case(n)
+        for lv in [2, 3] if q else [2, 3, 4]:
+            level_case(lv)
         if cgal_ok:
             for div in [20, 40] if q else [20, 40, 80, 160]:
                 task = {
@@ -515,12 +521,17 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
                     "enclosure_sample": sample,
                 }
                 plan.add("scale_v", ("cgal", div), dict(task, alpha_div=float(div)), overhead=3.0 + div / 20)
+        if not q:
+            size_case(1_000_000)
+            level_case(5)
+            level_case(6)
 
 
-def _optics_scale():
+def _optics_runs():
     return [
-        ["--rays", "10000", "--repeat", "1", "--no-bpy"],
-        ["--rays", "1000000", "--repeat", "1", "--no-bpy"],
+        (["--rays", "10000", "--repeat", "1", "--no-bpy"], 5.0),
+        (["--rays", "200000", "--repeat", "1"], 30.0),
+        (["--rays", "1000000", "--repeat", "1", "--no-bpy"], 35.0),
     ]
 
 
@@ -621,6 +632,8 @@ def main_table(results, clouds_done, descriptions) -> list[str]:
             )
             si = x.get("self_intersections")
             si_s = "?" if si is None else (f"{si}" if si == 0 else f"**{si}**")
+            if x.get("self_intersections_eps0") is not None:
+                si_s += f" [{x['self_intersections_eps0']} exact]"
             si_s += f" ({x.get('folds', '?')})"
             enc = x.get("enclosed_fraction")
             enc_s = _f(enc, "{:.4f}") if enc is None or enc >= 1 else f"**{enc:.4f}**"
@@ -775,7 +788,8 @@ def _scale_row(a, b, r, vips=False):
         _f(total, "{:.2f}"),
         _f(proj, "{:.0f}"),
         _f(enc, "{:.4f}") + (" (sample)" if r.get("measured_on") and enc is not None else ""),
-        str(x.get("self_intersections", "–")),
+        str(x.get("self_intersections", "–"))
+        + (f" [{x['self_intersections_eps0']} exact]" if x.get("self_intersections_eps0") is not None else ""),
         _mem(r),
     ]
     return "| " + " | ".join(cells) + " |"
@@ -799,9 +813,14 @@ def optics_section(results) -> list[str]:
         elif r.get("note"):
             out.append(f"*Note: {r['note']}.*")
         out.append("")
+    big = [r for (_, args), r in rows if "1000000" in args and r.get("ok")]
+    est = ""
+    if big:
+        w = big[0]["wall_seconds"]
+        est = f" (10⁶ took {w:.0f} s here, so 10⁷ would take ~{w * 10 / 60:.0f} min)"
     out.append(
-        "10⁷ rays: skipped: time and memory (the optics core estimates ~2.9 GB of ray arrays at 10⁷ and the "
-        "whole run must stay under 20 minutes on this machine)."
+        "10⁷ rays: skipped: time" + est + ", and the optics core's own estimate "
+        "(`BYTES_PER_RAY` in `optics/cast.py`) puts its ray arrays near 2.9 GB."
     )
     out.append("")
     return out
@@ -866,7 +885,15 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
         "Seeded volume samples (`bench/clouds.py`). Focal body from " + clouds.focal_body_source() + ".",
         "",
     ]
-    lines += [f"- `{c}`: {clouds.DESCRIPTIONS[c]}" for c in clouds_done]
+    for c in clouds_done:
+        desc = clouds.DESCRIPTIONS[c]
+        kw = (results.get(("main", (c, "hull"))) or {}).get("task", {}).get("cloud_kwargs")
+        if c == "focal_body" and kw:
+            desc = (
+                f"spherical mirror R=2, D=1.5: {kw['ray_count']:,} rays, {kw['resolution']}-cell grid, "
+                "cells crossed by ≥ 0.2% of the rays (a mushroom: wide cap near the marginal focus, thin axial stem)"
+            )
+        lines.append(f"- `{c}`: {desc}")
     lines += ["", "## Wraps", "", *main_table(results, clouds_done, clouds.DESCRIPTIONS), ""]
     lines += ["### Issue 4's goals, FFMG at the paper's defaults", "", *goals_table(results, clouds_done), ""]
     sc = scale_tables(results, a.quick)
