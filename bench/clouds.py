@@ -3,8 +3,9 @@
 Every cloud is a volume sample (points fill the solid, as a focal body's dense cells do) of a
 shape chosen to stress one thing a wrap can get wrong:
 
-* ``focal_body``: the focal body of a spherical mirror (R = 2, D = 1.5), a mushroom: a wide cap
-  near the marginal focus and a thin stem along the axis up to the paraxial focus. Built with the
+* ``focal_body``: the focal body of a spherical mirror (R = 2, D = 1.5), a mushroom: the caustic's
+  hollow cone as the cap (r up to ≈ R sin³θ ≈ 0.1, toward the mirror) and a thin filled stem along
+  the axis through the paraxial focus. Built with the
   project's own optics pipeline (exact tracing, 3D DDA density grid, cells above a density floor)
   when ``ffmg_addon.optics.cast`` is importable; otherwise from the closed-form reflected rays;
 * ``star``: six long thin arms from a small core (the DESIGN.md case: a foil slips between arms);
@@ -21,6 +22,10 @@ import numpy as np
 
 R_MIRROR = 2.0
 D_MIRROR = 1.5
+# The grid box of the focal body: the whole caustic (its cone reaches r = R sin³θ_max ≈ 0.105 near
+# z ≈ 0.8) and the axial stem past the paraxial focus (z = R/2 = 1). The optics pipeline's own
+# convergence box would clip the cone.
+FOCAL_BOX = ((-0.12, -0.12, 0.78), (0.12, 0.12, 1.06))
 
 
 def _ball(rng, n, radius=1.0):
@@ -146,7 +151,8 @@ def _focal_body_optics(ray_count: int, resolution: int, min_density: float, seed
     from ffmg_addon.optics.params import RayParams
 
     params = RayParams(ray_count=ray_count, grid_resolution=resolution, min_density=min_density, seed=seed)
-    res = cast_surface(MirrorSurface("SPHERICAL", R_MIRROR, D_MIRROR), params=params)
+    box = tuple(np.array(b, float) for b in FOCAL_BOX)
+    res = cast_surface(MirrorSurface("SPHERICAL", R_MIRROR, D_MIRROR), params=params, box=box)
     return np.asarray(res.body.centers, float)
 
 
@@ -162,10 +168,8 @@ def _focal_body_closed_form(ray_count: int, resolution: int, min_density: float,
     cos_t = np.sqrt(1 - (rho / R) ** 2)
     z_hit = R - R * cos_t
     z_cross = R - R / (2 * cos_t)
-    z_lo, z_hi = z_cross.min() - 0.01, R / 2 + 0.01
-    r_max = 0.03
-    lo = np.array([-r_max, -r_max, z_lo])
-    hi = np.array([r_max, r_max, z_hi])
+    lo, hi = (np.array(b, float) for b in FOCAL_BOX)
+    z_lo, z_hi = lo[2], hi[2]
     cell = (hi - lo).max() / resolution
     shape = np.ceil((hi - lo) / cell).astype(int)
     counts = np.zeros(shape.prod(), np.int64)
@@ -217,7 +221,7 @@ CLOUDS = {
 }
 
 DESCRIPTIONS = {
-    "focal_body": "spherical mirror R=2, D=1.5: 100k rays, 64-cell grid, cells ≥ 0.2% of rays (mushroom)",
+    "focal_body": "spherical mirror R=2, D=1.5: 100k rays, 64-cell grid, cells ≥ 0.2% of rays (a mushroom)",
     "star": "6 arms, length 1, radius 0.08, core radius 0.2",
     "cup": "cup radius 0.6, depth 1.5, wall 0.08 (deep cavity)",
     "dumbbell": "balls r=0.5, 1.2 apart, neck radius 0.06",

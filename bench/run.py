@@ -454,7 +454,7 @@ def run_optics(task, seconds, limit):
 def build_plan(plan: Plan, a, cgal_ok: bool):
     q = a.quick
     n_main = 1500 if q else 4000
-    fb_kwargs = {"ray_count": 30_000, "resolution": 48} if q else {"ray_count": 100_000, "resolution": 64}
+    fb_kwargs = {"ray_count": 30_000, "resolution": 24} if q else {"ray_count": 100_000, "resolution": 64}
     ffmg_budget = a.ffmg_budget or (4.0 if q else 55.0)
     clouds_wanted = [c for c in CLOUD_ORDER if not a.clouds or c in a.clouds.split(",")]
     for c in clouds_wanted:
@@ -890,8 +890,10 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
         kw = (results.get(("main", (c, "hull"))) or {}).get("task", {}).get("cloud_kwargs")
         if c == "focal_body" and kw:
             desc = (
-                f"spherical mirror R=2, D=1.5: {kw['ray_count']:,} rays, {kw['resolution']}-cell grid, "
-                "cells crossed by ≥ 0.2% of the rays (a mushroom: wide cap near the marginal focus, thin axial stem)"
+                f"spherical mirror R=2, D=1.5: {kw['ray_count']:,} rays, {kw['resolution']}-cell grid over "
+                f"x, y ∈ ±0.12, z ∈ [0.78, 1.06], cells crossed by ≥ 0.2% of the rays: a mushroom (the caustic's "
+                "hollow cone as the cap, r ≤ 0.12 toward the mirror, and a filled axial stem through the paraxial "
+                "focus z = 1)"
             )
         lines.append(f"- `{c}`: {desc}")
     lines += ["", "## Wraps", "", *main_table(results, clouds_done, clouds.DESCRIPTIONS), ""]
