@@ -190,53 +190,51 @@ def build_pairs(x, faces, sel, movable, radius):
         return empty
     tri_all = x[faces]
     c_all, r_all = face_spheres(tri_all)
-    axes, lo, hi = face_axes(tri_all)
     in_sel = np.zeros(nf, dtype=bool)
     in_sel[sel] = True
     bid = _size_buckets(r_all)
-    groups_all = [np.flatnonzero(bid == b) for b in range(bid.max() + 1)]
+    groups = [np.flatnonzero(bid == b) for b in range(bid.max() + 1)]
+    trees = [(gb, cKDTree(c_all[gb]), float(r_all[gb].max())) for gb in groups if len(gb)]
     sb = bid[sel]
-    out_i, out_j, out_d = [], [], []
+    cand_f, cand_g, cand_gap = [], [], []
     for a in np.unique(sb):
         sa = sel[sb == a]
         ta = cKDTree(c_all[sa])
         ra = float(r_all[sa].max())
-        for gb in groups_all:
-            if len(gb) == 0:
-                continue
-            tb = cKDTree(c_all[gb])
-            rb = float(r_all[gb].max())
+        for gb, tb, rb in trees:
             m = ta.sparse_distance_matrix(tb, ra + rb + radius, output_type="ndarray")
             if len(m) == 0:
                 continue
-            ff, gg, dd = sa[m["i"]], gb[m["j"]], m["v"]
-            gap = dd - r_all[ff] - r_all[gg]
+            ff, gg = sa[m["i"]], gb[m["j"]]
+            gap = m["v"] - r_all[ff] - r_all[gg]
             # each pair once: when both faces are in sel, keep the (low, high) orientation
-            ok = (gap < radius) & (movable[ff] | movable[gg]) & (~in_sel[gg] | (ff < gg))
+            ok = (gap < radius) & (~in_sel[gg] | (ff < gg))
             ff, gg, gap = ff[ok], gg[ok], gap[ok]
-            if len(ff) == 0:
-                continue
-            fa, fb = faces[ff], faces[gg]
-            share = np.zeros(len(ff), dtype=bool)  # includes ff == gg
-            for u in range(3):
-                for w in range(3):
-                    share |= fa[:, u] == fb[:, w]
-            ff, gg, gap = ff[~share], gg[~share], gap[~share]
-            if len(ff) == 0:
-                continue
-            gap = np.maximum(
-                gap,
-                separation_lower_bound(
-                    tri_all[ff], tri_all[gg], (axes[ff], lo[ff], hi[ff]), (axes[gg], lo[gg], hi[gg])
-                ),
-            )
-            close = gap < radius
-            out_i.append(ff[close])
-            out_j.append(gg[close])
-            out_d.append(gap[close])
-    if not out_i:
+            ok = movable[ff] | movable[gg]
+            cand_f.append(ff[ok])
+            cand_g.append(gg[ok])
+            cand_gap.append(gap[ok])
+    if not cand_f:
         return empty
-    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
+    ff, gg, gap = np.concatenate(cand_f), np.concatenate(cand_g), np.concatenate(cand_gap)
+    fa, fb = faces[ff], faces[gg]
+    share = np.zeros(len(ff), dtype=bool)  # includes ff == gg
+    for u in range(3):
+        for w in range(3):
+            share |= fa[:, u] == fb[:, w]
+    ff, gg, gap = ff[~share], gg[~share], gap[~share]
+    if len(ff) == 0:
+        return empty
+    used = np.unique(np.concatenate([ff, gg]))
+    axes = np.zeros((nf, 4, 3))
+    lo = np.zeros((nf, 4))
+    hi = np.zeros((nf, 4))
+    axes[used], lo[used], hi[used] = face_axes(tri_all[used])
+    gap = np.maximum(
+        gap, separation_lower_bound(tri_all[ff], tri_all[gg], (axes[ff], lo[ff], hi[ff]), (axes[gg], lo[gg], hi[gg]))
+    )
+    close = gap < radius
+    return ff[close], gg[close], gap[close]
 
 
 def pair_gaps(x, faces, i, j) -> np.ndarray:

@@ -34,8 +34,10 @@ MAX_TURN_COS = 0.5
 MIN_FACE_AREA = 1e-12
 # Budget cap as a multiple of m_tol: a face's budget never promises more than this.
 BUDGET_CAP_STEPS = 3.0
-# Pair-list radius as a multiple of m_tol: face pairs farther apart are not listed, and a face's
-# rows are rebuilt before it has travelled half this far.
+# Pair-list radius L as a multiple of m_tol: face pairs farther apart are not listed. A face's
+# rows are rebuilt before its motion relative to its neighbourhood (the smaller of its own
+# largest vertex move and the spread of the displacements in the cells around it) adds up to
+# L/2; L/2 > m_tol, so a freshly rebuilt face can always take a step.
 PAIR_RADIUS_STEPS = 3.0
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
@@ -157,7 +159,7 @@ class _Work:
         self.pj = np.zeros(0, dtype=np.int64)
         self.pdist = np.zeros(0)
         self.pacc = np.zeros(0)
-        self.travel = np.zeros(nf)  # absolute motion of each face since its rows were built
+        self.travel = np.zeros(nf)  # motion relative to its neighbourhood since its rows were built
         self.built = np.zeros(nf, dtype=bool)
         self.mobility_dirty = True
         self.mobility = np.ones(nv)
@@ -465,20 +467,32 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         d[vb] *= 0.0 if attempt == 4 else 0.5
         moved = vb
 
-    # ---- guard 2 (faces): relative motion of listed pairs below their gap; list rows rebuilt
-    # before a face travels half the list radius (so unlisted pairs stay apart)
+    # ---- guard 2 (faces): relative motion of listed pairs below their gap; a face's rows are
+    # rebuilt before its neighbourhood has moved L/2 relative to it (so unlisted pairs stay apart)
     movable = ~state.fixed[f].all(axis=1)
-    m_f = _face_motion(d, f)[0]
-    stale = movable & (~work.built | (work.travel + m_f >= 0.5 * work.pair_radius))
-    work.rebuild_pairs(state, np.flatnonzero(stale), movable)
-    rel, flagged = _guard_pairs(state, work, d)
+    half = 0.5 * work.pair_radius
+    rebuilt = np.zeros(len(f), dtype=bool)
+    for _round in range(6):
+        rho = _spread(x, f, d, work.pair_radius)[0]
+        stale = movable & ~rebuilt & (~work.built | (work.travel + rho >= half))
+        if stale.any():
+            work.rebuild_pairs(state, np.flatnonzero(stale), movable)
+            rebuilt |= stale
+        rel, flagged = _guard_pairs(state, work, d)  # may hold vertices back (d = 0)
+        rho2 = _spread(x, f, d, work.pair_radius)[0]
+        if not (movable & ~rebuilt & (work.travel + rho2 >= half)).any():
+            break
+    else:
+        d[:] = 0.0
+        rel, flagged = _guard_pairs(state, work, d)
+        rho2 = np.zeros(len(f))
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
     x += d
     spend = disp[f].max(axis=1)
     work.r_point -= spend
     np.maximum(work.r_point, 0.0, out=work.r_point)
     work.pacc += rel
-    work.travel += spend
+    work.travel += rho2
     if flagged.any():  # verified at the new positions: start their accounts afresh
         kf = np.flatnonzero(flagged)
         work.pdist[kf] = collision.pair_gaps(x, f, work.pi[kf], work.pj[kf])
@@ -507,7 +521,7 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     return _stats(state, work, state.to_cloud(), max_disp, extra)
 
 
-def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
+def _refine_contact(state: FoilState, work: _Work, params: FoilParams, exclude=None, depth: int = 0) -> int:
     """Split long edges of faces in contact (a foreign point closer than m_tol) where the edge
     is longer than twice the snapping tolerance and than twice the local point spacing, so the
     foil can follow the points into cavities. Conforming 2→4 splits of the two faces of each
@@ -530,6 +544,9 @@ def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
     _, near = work.tree.query(0.5 * (a + b))
     long_ = (length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near])
     ce, length = ce[long_], length[long_]
+    if exclude is not None:
+        keep = ~np.isin(ce, exclude)
+        ce, length = ce[keep], length[keep]
     if len(ce) == 0:
         return 0
     # one split edge per face: an edge is taken if it is the longest candidate of both faces
@@ -560,9 +577,47 @@ def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
     faces = np.concatenate([faces, child2])
     parent = np.concatenate([np.arange(nf), fi])  # parent face of every face
     x_new = np.concatenate([x, new_x])
+    # a sub-face may no longer share a vertex with a face that touched its parent: list those
+    # pairs with fresh gaps. If the parent overlapped such a face (a fold between faces that
+    # share a vertex), the split would expose it: those edges are not split.
+    nf2 = len(faces)
+    nv2 = len(x_new)
+    child_of = np.full(nf, -1)
+    child_of[fi] = np.arange(nf, nf2)
+    kids = np.concatenate([fi, np.arange(nf, nf2)])
+    kid_edge = np.full(nf2, -1)
+    kid_edge[kids] = np.concatenate([eid, eid])
+    vf_ptr2, vf2 = mesh.vertex_face_csr(faces, nv2)
+    corners = f[parent[kids]].ravel()
+    owner = np.repeat(kids, 3)
+    cnt = vf_ptr2[corners + 1] - vf_ptr2[corners]
+    ci, cj = np.repeat(owner, cnt), vf2[_csr_slots(vf_ptr2, corners)]
+    # ... and the siblings of those (a neighbour split too may have moved off the corner)
+    sib = np.where(parent[cj] != cj, parent[cj], child_of[np.minimum(cj, nf - 1)])
+    sib = np.where((cj < nf) & (child_of[np.minimum(cj, nf - 1)] < 0), -1, sib)
+    has = sib >= 0
+    ci, cj = np.concatenate([ci, ci[has]]), np.concatenate([cj, sib[has]])
+    fa, fb = faces[ci], faces[cj]
+    share = np.zeros(len(ci), dtype=bool)
+    for u in range(3):
+        for w in range(3):
+            share |= fa[:, u] == fb[:, w]
+    ci, cj = ci[~share], cj[~share]
+    lo = hi = gap = np.zeros(0, dtype=np.int64)
+    if len(ci):
+        key = np.unique(np.minimum(ci, cj) * np.int64(nf2) + np.maximum(ci, cj))
+        lo, hi = key // nf2, key % nf2
+        gap = collision.pair_gaps(x_new, faces, lo, hi)
+        bad = gap < 10 * SKIN
+        if bad.any():
+            be = np.unique(np.concatenate([kid_edge[lo[bad]], kid_edge[hi[bad]]]))
+            be = be[be >= 0]
+            if depth >= 2:
+                return 0
+            ex = be if exclude is None else np.union1d(exclude, be)
+            return _refine_contact(state, work, params, ex, depth + 1)
     # rest lengths: old edges keep theirs, the halves of a split edge get half of it, the new
     # spokes start at their current length
-    nv2 = len(x_new)
     new_edges, _ = mesh.edge_topology(faces, nv2)
     new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
     old_key = e[:, 0] * np.int64(nv2) + e[:, 1]
@@ -580,11 +635,8 @@ def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
     state.rest = rest
     # caches: a sub-face lies inside its parent, so it inherits the parent's point budget,
     # travel and pair rows (every bound on the parent's points holds for the sub-face's)
-    nf2 = len(faces)
     for name in ("r_point", "c_point", "age", "travel", "built"):
         setattr(work, name, getattr(work, name)[parent])
-    child_of = np.full(nf, -1)
-    child_of[fi] = np.arange(nf, nf2)
     pi, pj = work.pi, work.pj
     si, sj = child_of[pi] >= 0, child_of[pj] >= 0
     sb = si & sj
@@ -593,34 +645,60 @@ def _refine_contact(state: FoilState, work: _Work, params: FoilParams) -> int:
     work.pdist = np.concatenate([work.pdist, work.pdist[si], work.pdist[sj], work.pdist[sb]])
     work.pacc = np.concatenate([work.pacc, work.pacc[si], work.pacc[sj], work.pacc[sb]])
     work.connectivity(state)
-    # a sub-face may no longer share a vertex with a face that touched its parent: list those
-    # pairs with fresh gaps
-    kids = np.concatenate([fi, np.arange(nf, nf2)])
-    corners = f[parent[kids]].ravel()
-    owner = np.repeat(kids, 3)
-    slots = _incident_slots(work, corners)
-    cnt = work.vf_ptr[corners + 1] - work.vf_ptr[corners]
-    ci, cj = np.repeat(owner, cnt), work.vf[slots]
-    # ... and the siblings of those (a neighbour split too may have moved off the corner)
-    sib = np.where(parent[cj] != cj, parent[cj], child_of[np.minimum(cj, nf - 1)])
-    sib = np.where((cj < nf) & (child_of[np.minimum(cj, nf - 1)] < 0), -1, sib)
-    has = sib >= 0
-    ci, cj = np.concatenate([ci, ci[has]]), np.concatenate([cj, sib[has]])
-    fa, fb = faces[ci], faces[cj]
-    share = np.zeros(len(ci), dtype=bool)
-    for u in range(3):
-        for w in range(3):
-            share |= fa[:, u] == fb[:, w]
-    ci, cj = ci[~share], cj[~share]
-    if len(ci):
-        key = np.unique(np.minimum(ci, cj) * np.int64(nf2) + np.maximum(ci, cj))
-        lo, hi = key // nf2, key % nf2
+    if len(lo):
         work.pi = np.concatenate([work.pi, lo])
         work.pj = np.concatenate([work.pj, hi])
-        work.pdist = np.concatenate([work.pdist, collision.pair_gaps(state.vertices, faces, lo, hi)])
+        work.pdist = np.concatenate([work.pdist, gap])
         work.pacc = np.concatenate([work.pacc, np.zeros(len(lo))])
     work.mobility_dirty = True
     return len(take)
+
+
+def _spread(x, f, d, radius):
+    """Per face, an upper bound of the relative displacement |d_a - d_b| between its vertices
+    and those of any face within `radius` of it (for a pair, one of the two faces' bounds is
+    enough, which is all the pair argument needs).
+
+    Faces up to twice the median size use a grid of cells of size radius + 4·r_small: the
+    displacements in the 27 cells around a face's first vertex include those of every small
+    face within radius; their spread is min(box diagonal, 2·largest |d|). Larger faces use the
+    global bound 2·max |d|. Returns (rho per face, cell index per vertex, neighbour table)."""
+    c, r = collision.face_spheres(x[f])
+    r_small = 2.0 * float(np.median(r))
+    g = radius + 4.0 * r_small + 1e-12
+    ijk = np.floor(x / g).astype(np.int64)
+    ijk -= ijk.min(axis=0) - 1
+    span = ijk.max(axis=0) + 2
+    key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.concatenate([[True], ks[1:] != ks[:-1]])
+    starts = np.flatnonzero(first)
+    ukeys = ks[starts]
+    vcell = np.empty(len(x), dtype=np.int64)
+    vcell[order] = np.cumsum(first) - 1
+    ds = d[order]
+    nrm = np.sqrt(np.einsum("ij,ij->i", ds, ds))
+    lo = np.minimum.reduceat(ds, starts, axis=0)
+    hi = np.maximum.reduceat(ds, starts, axis=0)
+    mx = np.maximum.reduceat(nrm, starts)
+    off = np.array([(a * span[1] + b) * span[2] + e for a in (-1, 0, 1) for b in (-1, 0, 1) for e in (-1, 0, 1)])
+    nk = ukeys[:, None] + off[None, :]
+    pos = np.minimum(np.searchsorted(ukeys, nk), len(ukeys) - 1)
+    nbr = np.where(ukeys[pos] == nk, pos, -1)
+    safe = np.where(nbr >= 0, nbr, np.arange(len(ukeys))[:, None])
+    nlo = lo[safe].min(axis=1)
+    nhi = hi[safe].max(axis=1)
+    nmx = mx[safe].max(axis=1)
+    rho_cell = np.minimum(np.sqrt(((nhi - nlo) ** 2).sum(axis=1)), 2.0 * nmx)
+    rho = rho_cell[vcell[f[:, 0]]]
+    big = r > r_small
+    if big.any():
+        rho[big] = 2.0 * (float(nrm.max()) if len(nrm) else 0.0)
+    # a face's own largest move also bounds the pair motion (together with the partner's)
+    dn = np.sqrt(np.einsum("ij,ij->i", d, d))
+    own = np.maximum(np.maximum(dn[f[:, 0]], dn[f[:, 1]]), dn[f[:, 2]])
+    return np.minimum(rho, own), vcell, nbr
 
 
 def _clamp(d, s, lim):
@@ -680,8 +758,12 @@ def _guard_pairs(state: FoilState, work: _Work, d: np.ndarray):
 
 def _incident_slots(work: _Work, verts: np.ndarray) -> np.ndarray:
     """Positions in work.vf of the faces around the given vertices (vectorized CSR gather)."""
-    starts = work.vf_ptr[verts]
-    counts = work.vf_ptr[verts + 1] - starts
+    return _csr_slots(work.vf_ptr, verts)
+
+
+def _csr_slots(ptr: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    starts = ptr[verts]
+    counts = ptr[verts + 1] - starts
     total = int(counts.sum())
     if total == 0:
         return np.zeros(0, dtype=np.int64)
@@ -715,6 +797,10 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         col = np.argmax(ok, axis=1)
         r = np.arange(len(cand))
         v, pt, dist = cand[has], jq[r, col][has], dq[r, col][has]
+        short = dist < 0.45 * work.pair_radius  # below L/2, the unlisted-pair account
+        v, pt, dist = v[short], pt[short], dist[short]
+        if len(v) == 0:
+            break
         # one vertex per point (the closest)
         order = np.lexsort((dist, pt))
         v, pt, dist = v[order], pt[order], dist[order]
@@ -740,10 +826,6 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         owner = np.repeat(np.arange(len(v)), counts)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         movable = ~state.fixed[f].all(axis=1)
-        stale = np.zeros(len(f), dtype=bool)
-        stale[fi[work.travel[fi] + dist[owner] >= 0.5 * work.pair_radius]] = True
-        if stale.any():
-            work.rebuild_pairs(state, np.flatnonzero(stale & movable), movable)
         xn = x.copy()
         xn[v] = work.q[pt]
         tri_old = x[f[fi]]
@@ -751,12 +833,38 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         _, a_new, u_new = forces.face_geometry(xn, f[fi])
         good = (
             (cp > dist[owner] * 1.001 + SKIN)
-            & (work.travel[fi] + dist[owner] < 0.5 * work.pair_radius)
             & (a_new > MIN_FACE_AREA)
             & (np.einsum("ij,ij->i", u_new, unit_ref[fi]) > MAX_TURN_COS)
         )
         okv = np.ones(len(v), dtype=bool)
         np.logical_and.at(okv, owner, good)
+        # unlisted pairs: the spread of the snap moves around each face must fit in its account
+        half = 0.5 * work.pair_radius
+        for _round in range(3):
+            if not okv.any():
+                break
+            ds = np.zeros_like(x)
+            ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
+            rho, vcell, nbr = _spread(x, f, ds, work.pair_radius)
+            over = movable & (work.travel + rho >= half)
+            if not over.any():
+                break
+            if _round == 0:
+                work.rebuild_pairs(state, np.flatnonzero(over), movable)
+                continue
+            # still too much: drop the snaps in the cells around the faces concerned
+            cells = np.zeros(nbr.shape[0], dtype=bool)
+            cells[vcell[f[over, 0]]] = True
+            near_bad = (cells[np.maximum(nbr, 0)] & (nbr >= 0)).any(axis=1)
+            okv &= ~near_bad[vcell[v]]
+        else:
+            okv[:] = False
+        if okv.any():
+            ds = np.zeros_like(x)
+            ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
+            rho = _spread(x, f, ds, work.pair_radius)[0]
+            if (movable & (work.travel + rho >= half)).any():
+                okv[:] = False
         # listed face pairs: the snap moves of both faces must fit in the pair's gap
         if len(work.pi) and okv.any():
             ms = np.zeros(len(f))
@@ -776,6 +884,11 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
                 okv &= ~np.logical_or.reduceat(bf[fi], starts)
         if not okv.any():
             break
+        ds = np.zeros_like(x)
+        ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
+        rho = _spread(x, f, ds, work.pair_radius)[0]
+        if (movable & (work.travel + rho >= half)).any():
+            break
         sel = okv[owner]
         fs, dd = fi[sel], dist[owner[sel]]
         v, pt, dist = v[okv], pt[okv], dist[okv]
@@ -786,7 +899,7 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         work.r_point[fs] = work.c_point[fs] = np.maximum(cp[sel] - dd, 0.0)
         ms = np.zeros(len(f))
         ms[fs] = dd
-        work.travel += ms
+        work.travel += rho
         if len(work.pi):
             work.pacc += ms[work.pi] + ms[work.pj]
         out[v] = np.maximum(out[v], dist)
