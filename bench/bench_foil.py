@@ -67,6 +67,8 @@ def grid_l(rng, n=25):
 
 
 CLOUDS = {"star": star, "mushroom": mushroom, "bowl": bowl, "grid_l": grid_l}
+# subdivision levels that put each refined hull at 10k-40k foil vertices
+LEVELS = {"star": 4, "mushroom": 3, "bowl": 3, "grid_l": 6}
 
 
 def bench(name, pts, params, iterations):
@@ -100,12 +102,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--iterations", type=int, default=200)
     ap.add_argument("--clouds", default="star,mushroom,bowl,grid_l")
-    ap.add_argument("--level", type=int, default=3, help="subdivision_level (paper: 3)")
+    ap.add_argument("--level", type=int, default=None, help="subdivision_level (default: 10k-40k vertices)")
     args = ap.parse_args()
-    params = FoilParams(subdivision_level=args.level)
     for name in args.clouds.split(","):
+        level = LEVELS[name] if args.level is None else args.level
         pts = CLOUDS[name](np.random.default_rng(0))
-        bench(name, pts, params, args.iterations)
+        bench(name, pts, FoilParams(subdivision_level=level), args.iterations)
 
 
 if __name__ == "__main__":

@@ -825,7 +825,6 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         counts = work.vf_ptr[v + 1] - work.vf_ptr[v]
         owner = np.repeat(np.arange(len(v)), counts)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        movable = ~state.fixed[f].all(axis=1)
         xn = x.copy()
         xn[v] = work.q[pt]
         tri_old = x[f[fi]]
@@ -838,33 +837,12 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         )
         okv = np.ones(len(v), dtype=bool)
         np.logical_and.at(okv, owner, good)
-        # unlisted pairs: the spread of the snap moves around each face must fit in its account
+        # unlisted pairs: a snap moves only its own faces, by dist, which must fit in their
+        # accounts (otherwise the snap waits until their rows are rebuilt)
         half = 0.5 * work.pair_radius
-        for _round in range(3):
-            if not okv.any():
-                break
-            ds = np.zeros_like(x)
-            ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
-            rho, vcell, nbr = _spread(x, f, ds, work.pair_radius)
-            over = movable & (work.travel + rho >= half)
-            if not over.any():
-                break
-            if _round == 0:
-                work.rebuild_pairs(state, np.flatnonzero(over), movable)
-                continue
-            # still too much: drop the snaps in the cells around the faces concerned
-            cells = np.zeros(nbr.shape[0], dtype=bool)
-            cells[vcell[f[over, 0]]] = True
-            near_bad = (cells[np.maximum(nbr, 0)] & (nbr >= 0)).any(axis=1)
-            okv &= ~near_bad[vcell[v]]
-        else:
-            okv[:] = False
-        if okv.any():
-            ds = np.zeros_like(x)
-            ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
-            rho = _spread(x, f, ds, work.pair_radius)[0]
-            if (movable & (work.travel + rho >= half)).any():
-                okv[:] = False
+        over = np.zeros(len(f), dtype=bool)
+        over[fi] = work.travel[fi] + dist[owner] >= half
+        okv &= ~np.logical_or.reduceat(over[fi], starts)
         # listed face pairs: the snap moves of both faces must fit in the pair's gap
         if len(work.pi) and okv.any():
             ms = np.zeros(len(f))
@@ -884,11 +862,6 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
                 okv &= ~np.logical_or.reduceat(bf[fi], starts)
         if not okv.any():
             break
-        ds = np.zeros_like(x)
-        ds[v[okv]] = work.q[pt[okv]] - x[v[okv]]
-        rho = _spread(x, f, ds, work.pair_radius)[0]
-        if (movable & (work.travel + rho >= half)).any():
-            break
         sel = okv[owner]
         fs, dd = fi[sel], dist[owner[sel]]
         v, pt, dist = v[okv], pt[okv], dist[okv]
@@ -899,7 +872,7 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
         work.r_point[fs] = work.c_point[fs] = np.maximum(cp[sel] - dd, 0.0)
         ms = np.zeros(len(f))
         ms[fs] = dd
-        work.travel += rho
+        work.travel += ms
         if len(work.pi):
             work.pacc += ms[work.pi] + ms[work.pj]
         out[v] = np.maximum(out[v], dist)

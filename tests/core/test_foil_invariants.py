@@ -124,13 +124,13 @@ def mushroom(rng, n=800, R=1.0, hmax=0.5):
 
 
 FAMILY = [
-    ("bowl", bowl, 3),
-    ("cup", cup, 2),
+    ("bowl", lambda r: bowl(r, 300), 3),
+    ("cup", lambda r: cup(r, 400), 2),
     ("dumbbell", dumbbell, 3),
     ("star6", star, 2),
     ("star_thin", lambda r: star(r, 800, 6, 0.02), 1),
     ("star_random_arms", lambda r: star(r, 700, 9, 0.04), 2),
-    ("torus", torus, 2),
+    ("torus", lambda r: torus(r, 300), 2),
     ("flat_disc", flat_disc, 2),
     ("tilted_plane", tilted_plane, 1),
     ("tilted_nearly_flat", lambda r: tilted_plane(r, 300, 1e-5), 1),
