@@ -86,15 +86,18 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-bpy", action="store_true", help="skip the BVHTree loop even if bpy is importable")
     ap.add_argument("--json", default="")
+    ap.add_argument("--markdown", default="", help="also write the table as Markdown to this file")
     a = ap.parse_args(argv)
 
     s = MirrorSurface("SPHERICAL", 2.0, 1.0)
     rays = make_rays(aperture_for_surface(s), [Source(a.rays)], "RANDOM", 0)
     n = len(rays)
-    results = {"rays": n, "resolution": a.resolution}
+    results = {"rays": n, "resolution": a.resolution, "load_average_start": os.getloadavg()[0]}
+    rows = []
 
     def report(key, seconds, count=n, extra=""):
         results[key] = {"seconds": seconds, "rays_per_second": count / seconds}
+        rows.append((key, seconds, count / seconds, extra))
         print(f"{key:<28} {seconds:8.3f} s  {count / seconds:12,.0f} rays/s  {extra}")
 
     t, res = best(lambda: trace_surface(s, rays.origins, rays.directions), a.repeat)
@@ -141,9 +144,23 @@ def main(argv=None):
             t, _ = best(loop, a.repeat)
             report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
             operator_bench(a, report)
+    results["load_average_end"] = os.getloadavg()[0]
+    print(
+        f"load average (1 min): {results['load_average_start']:.2f} at start, {results['load_average_end']:.2f} at end"
+        f" on {os.cpu_count()} CPUs"
+    )
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(results, fh, indent=2)
+    if a.markdown:
+        with open(a.markdown, "w") as fh:
+            fh.write(
+                f"Optics benchmark: {n:,} rays, resolution {a.resolution}, best of {a.repeat}; load average "
+                f"{results['load_average_start']:.1f}–{results['load_average_end']:.1f} on {os.cpu_count()} CPUs."
+                "\n\n| measurement | seconds | rays/s | notes |\n|---|---:|---:|---|\n"
+            )
+            for key, sec, rate, extra in rows:
+                fh.write(f"| {key} | {sec:.3f} | {rate:,.0f} | {extra.strip('()')} |\n")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ Everything is computed before anything is written, so a refusal leaves no trace.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -99,7 +100,10 @@ class BVHIntersector:
     def __call__(self, o, d, on_surface, last):
         start = o + (self.eps * on_surface)[:, None] * d
         cast = self.bvh.ray_cast
-        found = [cast(a, b)[2] for a, b in zip(start.tolist(), d.tolist())]
+        # A collimated beam shares one direction: skip converting it ray by ray.
+        same = len(d) > 0 and bool(np.all(d == d[0]))
+        dirs = itertools.repeat(tuple(d[0].tolist())) if same else d.tolist()
+        found = [cast(a, b)[2] for a, b in zip(start.tolist(), dirs)]
         face = np.array([-1 if f is None else f for f in found], dtype=np.int64)
         got = face >= 0
         t = np.full(len(o), np.inf)
