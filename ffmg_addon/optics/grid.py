@@ -121,6 +121,7 @@ def density_grid(
             continue
         pairs = []
         for r, c, L in traverse(start[sel], dirs[sel], 0.0, length[sel], grid, chunk=chunk, with_rays=dedupe):
+            c = c.astype(np.intp)  # bincount converts to intp anyway: once, not twice
             plen += np.bincount(c, weights=L, minlength=ncell)
             if dedupe:
                 pairs.append(ray[sel][r].astype(np.int64) * ncell + c)
