@@ -165,3 +165,8 @@ def main(argv=None):
 
 if __name__ == "__main__":
     main()
+    if "bpy" in sys.modules:
+        # bpy 4.5 can hang in its exit-time cleanup after the operator runs: the numbers are out, so leave.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
