@@ -384,3 +384,28 @@ def test_keep_grid_makes_the_whole_grid_a_point_cloud(clean_scene):
     assert sorted(dens[dens >= cloud["ffmg_density_floor"]]) == sorted(body)
     pl = grid[0].data.attributes["path_length"]
     assert pl.data_type == "FLOAT"
+
+
+def test_csv_summary_and_user_box(clean_scene, tmp_path):
+    _settings(clean_scene, 3000, 10)
+    mirror = _add_mirror()
+    bpy.ops.mesh.primitive_cube_add(size=0.2, location=(0.0, 0.0, 0.95))
+    box = bpy.context.active_object
+    _activate(mirror)
+    csv_path, summary_path = tmp_path / "r.csv", tmp_path / "sub" / "v.json"
+    assert bpy.ops.ffmg.cast_rays(csv_path=str(csv_path), summary_path=str(summary_path), box_object=box.name) == {
+        "FINISHED"
+    }
+    cloud = bpy.context.active_object
+    lines = csv_path.read_text().splitlines()
+    assert len(lines) == 3001 and lines[0].startswith("origin_x,origin_y,origin_z,hit_x")
+    import json
+
+    summary = json.loads(summary_path.read_text())
+    assert summary["shape"] == "SPHERICAL" and summary["rays_compared"] == 3000
+    # The grid is the cube: 10 cells along its side of 0.2, centred on it.
+    assert list(cloud["ffmg_grid_shape"]) == [10, 10, 10]
+    assert cloud["ffmg_cell_size"] == pytest.approx(0.02, rel=1e-6)
+    with pytest.raises(RuntimeError, match="no object named"):
+        _activate(mirror)
+        bpy.ops.ffmg.cast_rays(box_object="nope")
