@@ -402,8 +402,18 @@ def run_optics(task, seconds, limit):
         return {"task": task, "ok": False, "error": "bench/bench_optics.py not present"}
     timeout = min(limit, 3 * seconds + 30)
     t = time.monotonic()
+    extra, md_path = [], None
+    with open(script) as fh:
+        if '"--markdown"' in fh.read():
+            fd, md_path = tempfile.mkstemp(suffix=".md", prefix="ffmg-optics-")
+            os.close(fd)
+            extra = ["--markdown", md_path]
     proc = subprocess.Popen(
-        [sys.executable, script, *task["args"]], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, script, *task["args"], *extra],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     out, err, exiting = [], [], []
 
@@ -435,6 +445,11 @@ def run_optics(task, seconds, limit):
     for th in threads:
         th.join(timeout=2)
     rc = proc.returncode
+    markdown = ""
+    if md_path:
+        with open(md_path) as fh:
+            markdown = fh.read().strip()
+        os.remove(md_path)
     if note is None and rc != 0:
         ok, note = False, f"exit {rc}: {''.join(err).strip().splitlines()[-1:]}"
     return {
@@ -443,6 +458,7 @@ def run_optics(task, seconds, limit):
         "error": None if ok else note,
         "note": note if ok else None,
         "stdout": "".join(out),
+        "markdown": markdown,
         "wall_seconds": time.monotonic() - t,
         "seconds": time.monotonic() - t,
     }
@@ -806,7 +822,9 @@ def optics_section(results) -> list[str]:
             + (f" ({r['wall_seconds']:.0f} s)" if r.get("wall_seconds") else "")
         )
         out.append("")
-        if r.get("stdout"):
+        if r.get("markdown"):
+            out += [r["markdown"], ""]
+        elif r.get("stdout"):
             out += ["```", r["stdout"].rstrip(), "```"]
         if not r.get("ok"):
             out.append(f"*{r.get('error')}*")
