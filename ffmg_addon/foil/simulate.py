@@ -140,7 +140,7 @@ class _Work:
         self.claimed[pid[pid >= 0]] = True
         self.com = q.mean(axis=0)
         self.cap = BUDGET_CAP_STEPS * params.m_tol
-        self.pair_radius = PAIR_RADIUS_STEPS * params.m_tol
+        self.pair_radius = self.choose_pair_radius(state, params)
         self.local_centres = None
         self.local_age = 0
         self.topology(state)
@@ -163,6 +163,14 @@ class _Work:
         self.built = np.zeros(nf, dtype=bool)
         self.mobility_dirty = True
         self.mobility = np.ones(nv)
+
+    @staticmethod
+    def choose_pair_radius(state: FoilState, params: FoilParams) -> float:
+        """L = min(3·m_tol, 2·median edge): fine meshes get a small list radius (and a step
+        limit of 0.45 L per iteration) so the pair list stays a few dozen faces per face."""
+        e, _ = mesh.edge_topology(state.faces, len(state.vertices))
+        med = float(np.median(np.linalg.norm(state.vertices[e[:, 1]] - state.vertices[e[:, 0]], axis=1)))
+        return min(PAIR_RADIUS_STEPS * params.m_tol, 2.0 * med)
 
     def connectivity(self, state: FoilState):
         x, f = state.vertices, state.faces
@@ -316,7 +324,7 @@ def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
     cache = state._cache
     if isinstance(cache, _Work) and cache.points_ref is points and len(cache.edges) == len(state.rest):
         cache.cap = BUDGET_CAP_STEPS * params.m_tol
-        cache.pair_radius = PAIR_RADIUS_STEPS * params.m_tol
+        cache.pair_radius = min(cache.pair_radius, PAIR_RADIUS_STEPS * params.m_tol)  # never grows
         return cache
     p, q, _, _ = _normalised_cloud(points, state)
     if len(p) != state.n_points:
@@ -432,11 +440,12 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         for _ in range(params.smoothing_iterations):
             y = forces.laplacian_step(y, work.A, work.degree, params.smoothing_tol, free)
         d = y - x
-    # ---- per-iteration cap m_tol
+    # ---- per-iteration cap m_tol (and 0.45 L, so a face's pair account always has room)
+    cap = min(params.m_tol, 0.45 * work.pair_radius)
     s = np.sqrt(np.einsum("ij,ij->i", d, d))
-    over = s > params.m_tol
-    d[over] *= (params.m_tol / s[over])[:, None]
-    s = np.minimum(s, params.m_tol)
+    over = s > cap
+    d[over] *= (cap / s[over])[:, None]
+    s = np.minimum(s, cap)
 
     # ---- guard 1 (points): clamp each vertex to the point budgets of its faces
     work.age += 1
