@@ -209,7 +209,7 @@ def run(out: str, quick: bool) -> dict:
     stages.done("figures", t, "figures written")
 
     t = time.perf_counter()
-    scene.render.resolution_x, scene.render.resolution_y = (320, 240) if quick else (960, 720)
+    scene.render.resolution_x, scene.render.resolution_y = (320, 240) if quick else (640, 480)
     scene.render.resolution_percentage = 100
     scene.render.fps = 24
     bpy.context.view_layer.objects.active = foil
@@ -226,10 +226,14 @@ def run(out: str, quick: bool) -> dict:
         ("still_foil.png", last, True),
     ):
         scene.frame_set(scene.frame_start + frame)
-        foil.hide_render = not show_foil
+        # The focal body alone: hide every mesh but the cloud (the foil and its wireframe copy).
+        for obj in scene.objects:
+            if obj.type == "MESH" and obj is not cloud:
+                obj.hide_render = not show_foil or obj in (mirror, detector)
         render.filepath = os.path.join(out, name)
         bpy.ops.render.render(write_still=True)
-    foil.hide_render = False
+    for obj in scene.objects:
+        obj.hide_render = obj in (mirror, detector)
     scene.frame_set(scene.frame_start + last)
     stages.done("stills", t, "rendered stills of the focal body, the refined hull and the final foil")
 
