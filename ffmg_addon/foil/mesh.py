@@ -93,10 +93,23 @@ def initial_hull(q: np.ndarray, inflate: float) -> tuple[np.ndarray, np.ndarray,
     if rel[1] < 1e-9:
         raise FoilError("The points are all on one line: a closed foil cannot wrap a line of points")
     if rel[2] < FLAT_RATIO:
-        n = axes[2]
-        thick = np.ptp(q @ n)
-        off = max(inflate, thick)
-        both = np.concatenate([q + off * n, q - off * n])
+        c = q.mean(axis=0)
+        if rel[1] < FLAT_RATIO:
+            # nearly a line: a box in the principal frame, thin axes widened to ±inflate
+            t = (q - c) @ axes.T
+            lo, hi = t.min(axis=0), t.max(axis=0)
+            lo[1:] = np.minimum(lo[1:], -inflate)
+            hi[1:] = np.maximum(hi[1:], inflate)
+            corners = np.array([[a, b, e] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for e in (lo[2], hi[2])])
+            both = c + corners @ axes
+        else:
+            # flat: the 2D hull of the projection, shifted to ±inflate along the thin axis
+            n = axes[2]
+            uv = (q - c) @ axes[:2].T
+            ring = q[ConvexHull(uv).vertices]
+            off = max(inflate, float(np.ptp(q @ n)))
+            base = ring - np.outer(ring @ n - c @ n, n)
+            both = np.concatenate([base + off * n, base - off * n])
         verts, faces = oriented_hull(both)
         return both[verts], faces, np.full(len(verts), -1, dtype=np.int64), True
     verts, faces = oriented_hull(q)

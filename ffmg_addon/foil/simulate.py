@@ -316,7 +316,7 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
         test_vertices=np.asarray(test_vertices, dtype=np.int64),
     )
     if flat:
-        state.warnings.append("The cloud is flat or nearly flat: it is wrapped as a thin closed slab")
+        state.warnings.append("The cloud is flat, nearly flat or nearly a line: it is wrapped as a thin closed slab")
     return state
 
 

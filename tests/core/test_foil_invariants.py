@@ -92,6 +92,11 @@ def grid_l_shape(rng, n=7):  # voxel L: a concave grid cloud
     return p[~((p[:, 0] > 0.1) & (p[:, 2] > 0.1))]
 
 
+def nearly_collinear(rng, n=40):  # a line with 1e-6 noise: wrapped as a thin prism
+    t = rng.uniform(-1, 1, (n, 1))
+    return t * [1.0, 0.5, 0.2] + rng.normal(scale=1e-6, size=(n, 3))
+
+
 def duplicates(rng, n=200):
     p = rng.normal(size=(n, 3))
     return np.concatenate([p, p[: n // 2], p[: n // 4] + 1e-13])
@@ -135,6 +140,7 @@ FAMILY = [
     ("tilted_plane", tilted_plane, 1),
     ("tilted_nearly_flat", lambda r: tilted_plane(r, 300, 1e-5), 1),
     ("nearly_flat", nearly_flat, 1),
+    ("nearly_collinear", nearly_collinear, 2),
     ("grid_cube", grid_cube, 1),
     ("grid_l_shape", grid_l_shape, 1),
     ("duplicates", duplicates, 2),
