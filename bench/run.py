@@ -211,6 +211,12 @@ def run_case(task: dict, progress_path: str) -> dict:
             v, f, info = _ffmg_wrap(points, task, progress_path)
         else:
             raise ValueError(method)
+    except MemoryError as exc:
+        cap = memory_cap_bytes() / 2**30
+        out.update(ok=False, error=f"MemoryError (case capped at {cap:.1f} GiB of address space): {exc}"[:200])
+        out["seconds"] = time.perf_counter() - t
+        out["rss_peak_mb"] = _rss_mb()
+        return out
     except Exception as exc:
         out.update(ok=False, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=6))
         out["seconds"] = time.perf_counter() - t
@@ -245,7 +251,26 @@ def _full_distance(v, f, points, diag):
     return {"dist_mean": d["mean"] / diag, "dist_max": d["max"] / diag}
 
 
+def memory_cap_bytes() -> int:
+    """Address-space cap of a case: 45% of RAM, at most 10 GiB, so that a runaway case fails with
+    MemoryError instead of waking the kernel's OOM killer on a machine shared with other work."""
+    total = 16 << 30
+    try:
+        with open("/proc/meminfo") as fh:
+            total = int(fh.readline().split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return int(min(10 << 30, 0.45 * total))
+
+
 def worker_main(task_path: str, out_path: str) -> int:
+    import resource
+
+    cap = memory_cap_bytes()
+    try:
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    except (ValueError, OSError):
+        pass
     with open(task_path) as fh:
         task = json.load(fh)
     try:
@@ -324,7 +349,8 @@ def spawn(task: dict, timeout: float) -> dict:
                 out = json.load(fh)
         else:
             tail = (err or "").strip().splitlines()[-3:]
-            out = {"task": task, "ok": False, "error": f"worker died (exit {proc.returncode}): {' | '.join(tail)}"}
+            why = " (SIGKILL: out of memory?)" if proc.returncode == -9 else ""
+            out = {"task": task, "ok": False, "error": f"worker died (exit {proc.returncode}{why}): {' | '.join(tail)}"}
         out["wall_seconds"] = wall
         return out
 
@@ -728,7 +754,8 @@ def scale_tables(results, quick) -> list[str]:
             "",
             "FFMG runs stop at their time budget; *s/iteration* is measured over the iterations run and "
             "*200 it. (proj.)* is start + 200 × s/iteration. Memory: peak RSS of the case's process in MiB, "
-            "and in brackets its growth over the process after imports and cloud generation. Enclosure is "
+            "and in brackets its growth over the process after imports and cloud generation; each case is capped "
+            f"at {memory_cap_bytes() / 2**30:.1f} GiB of address space. Enclosure is "
             "measured on a 20,000-point random sample for larger clouds.",
             "",
             "| points | method | vertices | start s | iterations | first it. s | s/iteration | total s "
