@@ -2,6 +2,10 @@ import bpy
 scene = bpy.context.scene
 
 scene.ffmg.subdivision_level = 3
+scene.ffmg.target_edge_length = 0.0
+scene.ffmg.refinement_factor = 2.0
+scene.ffmg.refine_contact = True
+scene.ffmg.refine_max_factor = 3.0
 scene.ffmg.pr_in = 0.5
 scene.ffmg.pr_out = 1.0
 scene.ffmg.pressure_scaling_factor = 10.0
@@ -21,4 +25,5 @@ scene.ffmg.apply_snapping = True
 scene.ffmg.stiffness = 0.01
 scene.ffmg.strain_factor = 10.0
 scene.ffmg.max_strain = 0.7
+scene.ffmg.test_vertex_count = 3
 scene.ffmg.distance_factor_strength = 1.0
