@@ -55,9 +55,10 @@ class FoilParams:
     )
     refine_max_factor: float = param(
         3.0,
-        "Contact refinement stops when the foil has this many times the vertices of the "
-        "refined hull",
-        min=1.0, max=100.0, soft_max=10.0,
+        "Contact refinement stops when the foil has this many times the vertices of the refined hull",
+        min=1.0,
+        max=100.0,
+        soft_max=10.0,
     )
     # Pressure and external forces
     pr_in: float = param(
