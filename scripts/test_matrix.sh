@@ -27,7 +27,7 @@ for version in 4.2.23 5.0.1; do
     echo "== Blender tests on bpy $version"
     "$env/bin/python" -m pytest -q tests/blender || status=1
 done
-env=$(venv core-numpy2 "numpy>=2,<3" "scipy==1.15.3" "pytest==9.2.0")
+env=$(venv core-numpy2 "numpy>=2,<3" "scipy==1.15.3" "pytest==9.2.0" "hypothesis==6.173.2")
 echo "== core tests on numpy $("$env/bin/python" -c 'import numpy; print(numpy.__version__)')"
 "$env/bin/python" -m pytest -q tests/core || status=1
 exit $status
