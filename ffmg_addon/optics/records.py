@@ -9,7 +9,6 @@ bounce count and every hit point in order (``path``), which the density grid nee
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,9 +106,10 @@ def save_csv(path, records: RayRecords) -> None:
         "source",
         "segment",
     ]
-    data = np.column_stack([records.origin, records.hit, records.direction])
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for row, ok, s, g in zip(data, records.valid, records.source, records.segment):
-            w.writerow([*(f"{x:.17g}" for x in row), int(bool(ok)), int(s), int(g)])
+    # One vectorized write (no Python loop over the rays): floats round-trip at 17 digits.
+    floats = np.column_stack([records.origin, records.hit, records.direction]).astype(float)
+    ints = np.column_stack([np.asarray(records.valid, bool), records.source, records.segment]).astype(np.int64)
+    table = np.empty((len(floats), len(cols)), dtype=object)
+    table[:, :9] = floats
+    table[:, 9:] = ints
+    np.savetxt(path, table, fmt=["%.17g"] * 9 + ["%d"] * 3, delimiter=",", header=",".join(cols), comments="")
