@@ -5,9 +5,16 @@ The narrow phase decides each pair with orientation predicates (signed volumes),
 meets the other (the intersection segment's ends lie on edges), and an edge meets a
 triangle when its ends are not strictly on one side of the plane and the line through it
 passes through the triangle (three signed volumes of one sign). Coplanar pairs are decided
-in 2D. Touching counts as intersecting (the triangles are closed sets). Determinants within
-``eps`` × (pair size)³ of zero count as zero, so exactly coplanar, touching and
-shared-vertex configurations are decided the same way whatever the rounding.
+in 2D. Touching counts as intersecting (the triangles are closed sets). A corner counts as on
+the other triangle's plane when its distance to it is within ``eps`` × the pair's size
+(the signed volume against the plane's normal, so the tolerance is a distance whatever the
+triangle's shape: a sliver's tiny normal does not make its neighbours "coplanar"), and the
+other determinants within ``eps`` × (pair size)³ count as zero; so exactly coplanar, touching
+and shared-vertex configurations are decided the same way whatever the rounding, while
+near-coplanar faces a little apart (slivers beside their neighbours) are not reported.
+``eps=0`` is the plain floating-point sign test. What rounding cannot decide stays undecided:
+faces less than about 1e-8 of their size apart whose planes differ by less than about 1e-6
+(the line test then crosses a plane at a grazing angle) may be reported as touching.
 
 The broad phase keeps pairs whose bounding spheres and boxes overlap, found with one
 cKDTree per group of similarly sized faces (``distance.FaceIndex``).
@@ -39,13 +46,37 @@ def _same_sign3(o1, o2, o3):
     return ((o1 >= 0) & (o2 >= 0) & (o3 >= 0)) | ((o1 <= 0) & (o2 <= 0) & (o3 <= 0))
 
 
+# Signed volumes of the line tests count as zero only within rounding: this many units of
+# float64 round-off relative to |d| |u| |v| (their size; the vectors are differences of the
+# given coordinates, so each carries one rounding relative to itself). Larger tolerances would
+# call a line passing a sliver's edge nearly parallel, well apart from it, "touching".
+ORIENT_REL = 16 * np.finfo(float).eps
+
+
+def _orient_rel(eps, n):
+    """Relative tolerance (n,) of the line-test signed volumes; 0 when eps is 0."""
+    return np.full(n, min(float(eps), ORIENT_REL))
+
+
+def _edge_orientations(d, tri, rel):
+    """Signed volumes det[d, tri_k, tri_k+1] (N each) for a line through the origin along d
+    against the triangle tri (N×3×3, relative to a point on the line), snapped to zero within
+    ``rel`` × |d| |tri_k| |tri_k+1|."""
+    n = np.linalg.norm(tri, axis=2)
+    nd = np.linalg.norm(d, axis=1)
+    return tuple(
+        _snap(_det3(d, tri[:, k], tri[:, (k + 1) % 3]), rel * nd * n[:, k] * n[:, (k + 1) % 3]) for k in range(3)
+    )
+
+
 def _orient2d(a, b, c):
     return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
 
 
-def _coplanar_intersect(A, B, normal, tol2):
-    """2D test for coplanar pairs: A, B (M×3×3), normal (M×3) of their common plane, tol2 (M,)."""
-    t9 = tol2[:, None, None]
+def _coplanar_intersect(A, B, normal, tol1):
+    """2D test for coplanar pairs: A, B (M×3×3), normal (M×3) of their common plane, tol1 (M,):
+    a point within this distance of a line (in the projection) is on it."""
+    t9 = tol1[:, None, None]
     drop = np.argmax(np.abs(normal), axis=1)
     keep = np.array([[1, 2], [0, 2], [0, 1]])[drop]  # M×2
     a = np.take_along_axis(A, keep[:, None, :], axis=2)  # M×3×2
@@ -53,10 +84,12 @@ def _coplanar_intersect(A, B, normal, tol2):
     # Edges: (p1, p2) of A against (q1, q2) of B, all nine pairs.
     p1, p2 = a[:, :, None, :], np.roll(a, -1, axis=1)[:, :, None, :]
     q1, q2 = b[:, None, :, :], np.roll(b, -1, axis=1)[:, None, :, :]
-    o1 = _snap(_orient2d(p1, p2, q1), t9)
-    o2 = _snap(_orient2d(p1, p2, q2), t9)
-    o3 = _snap(_orient2d(q1, q2, p1), t9)
-    o4 = _snap(_orient2d(q1, q2, p2), t9)
+    lp = np.linalg.norm(p2 - p1, axis=-1)
+    lq = np.linalg.norm(q2 - q1, axis=-1)
+    o1 = _snap(_orient2d(p1, p2, q1), t9 * lp)
+    o2 = _snap(_orient2d(p1, p2, q2), t9 * lp)
+    o3 = _snap(_orient2d(q1, q2, p1), t9 * lq)
+    o4 = _snap(_orient2d(q1, q2, p2), t9 * lq)
     cross = (o1 * o2 <= 0) & (o3 * o4 <= 0)
     collinear = (o1 == 0) & (o2 == 0)
     # Collinear edges meet only if their extents overlap on both axes.
@@ -66,10 +99,11 @@ def _coplanar_intersect(A, B, normal, tol2):
     edge_hit = np.where(collinear, overlap, cross).any(axis=(1, 2))
 
     def inside(pt, t):  # pt (M×2) in triangle t (M×3×2), inclusive; degenerate t never contains
-        s1 = _snap(_orient2d(t[:, 0], t[:, 1], pt), tol2)
-        s2 = _snap(_orient2d(t[:, 1], t[:, 2], pt), tol2)
-        s3 = _snap(_orient2d(t[:, 2], t[:, 0], pt), tol2)
-        area2 = _snap(_orient2d(t[:, 0], t[:, 1], t[:, 2]), tol2)
+        e = np.linalg.norm(np.roll(t, -1, axis=1) - t, axis=2)  # M×3 edge lengths
+        s1 = _snap(_orient2d(t[:, 0], t[:, 1], pt), tol1 * e[:, 0])
+        s2 = _snap(_orient2d(t[:, 1], t[:, 2], pt), tol1 * e[:, 1])
+        s3 = _snap(_orient2d(t[:, 2], t[:, 0], pt), tol1 * e[:, 2])
+        area2 = _snap(_orient2d(t[:, 0], t[:, 1], t[:, 2]), tol1 * e.max(axis=1))
         return _same_sign3(s1, s2, s3) & (area2 != 0)
 
     return edge_hit | inside(a[:, 0], b) | inside(b[:, 0], a)
@@ -79,35 +113,41 @@ def triangle_pairs_intersect(A, B, eps: float = 1e-12) -> np.ndarray:
     """Bool (N,): does triangle A[i] (3×3) intersect triangle B[i]? Closed triangles, so
     touching at a point or along an edge counts. Coplanar pairs are handled exactly.
 
-    ``eps`` is the relative tolerance below which a signed volume counts as zero.
+    ``eps`` is the relative tolerance (see the module's docstring): a corner within
+    ``eps`` × the pair's size of the other plane is on it; other signed volumes within
+    ``eps`` × size³ count as zero. The default decides touching configurations robustly and
+    reports no near-coplanar pair whose gap exceeds 1e-12 of its size; ``eps=0`` is exact
+    floating-point signs.
     A degenerate (zero-area) triangle is tested by its edges against the other triangle;
     two degenerate triangles are never reported.
     """
-    A = np.asarray(A, dtype=float).reshape(-1, 3, 3)
-    B = np.asarray(B, dtype=float).reshape(-1, 3, 3)
-    n = len(A)
+    A0 = np.asarray(A, dtype=float).reshape(-1, 3, 3)
+    B0 = np.asarray(B, dtype=float).reshape(-1, 3, 3)
+    n = len(A0)
     if n == 0:
         return np.zeros(0, bool)
-    o = A[:, :1, :]
-    A = A - o
-    B = B - o
+    o = A0[:, :1, :]
+    A = A0 - o
+    B = B0 - o
     L = np.maximum(np.abs(A).max(axis=(1, 2)), np.abs(B).max(axis=(1, 2)))
     L = np.where(L > 0, L, 1.0)
-    tol3 = (eps * L**3)[:, None]
+    rel = _orient_rel(eps, n)[:, None]
     nA = np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0])
     nB = np.cross(B[:, 1] - B[:, 0], B[:, 2] - B[:, 0])
-    dB = _snap(np.einsum("ni,nki->nk", nA, B - A[:, :1]), tol3)  # B's corners vs A's plane
-    dA = _snap(np.einsum("ni,nki->nk", nB, A - B[:, :1]), tol3)
+    lA, lB = np.linalg.norm(nA, axis=1), np.linalg.norm(nB, axis=1)
+    # corner-to-plane: a distance within eps * L (times |n|, as the volumes carry it)
+    dB = _snap(np.einsum("ni,nki->nk", nA, B - A[:, :1]), (eps * L * lA)[:, None])  # B's corners vs A's plane
+    dA = _snap(np.einsum("ni,nki->nk", nB, A - B[:, :1]), (eps * L * lB)[:, None])
     sep = np.all(dB > 0, 1) | np.all(dB < 0, 1) | np.all(dA > 0, 1) | np.all(dA < 0, 1)
     # A degenerate triangle has no plane: it is decided as segments against the other one.
-    degA = np.linalg.norm(nA, axis=1) <= eps * L**2
-    degB = np.linalg.norm(nB, axis=1) <= eps * L**2
+    degA = lA <= eps * L**2
+    degB = lB <= eps * L**2
     coplanar = (np.all(dB == 0, 1) & ~degA) | (np.all(dA == 0, 1) & ~degB)
     out = np.zeros(n, bool)
 
     gen = np.flatnonzero(~sep & ~coplanar)
     if len(gen):
-        a, b, da, db, t = A[gen], B[gen], dA[gen], dB[gen], tol3[gen]
+        a, b, da, db, t = A0[gen], B0[gen], dA[gen], dB[gen], rel[gen]  # line tests: given coordinates
         hit = np.zeros(len(gen), bool)
         for seg, sd, tri in ((b, db, a), (a, da, b)):  # edges of one against the other triangle
             for k in range(3):
@@ -115,9 +155,7 @@ def triangle_pairs_intersect(A, B, eps: float = 1e-12) -> np.ndarray:
                 sp, sq = sd[:, k], sd[:, (k + 1) % 3]
                 straddle = (sp * sq <= 0) & ~((sp == 0) & (sq == 0))
                 d = q - p
-                o1 = _snap(_det3(d, tri[:, 0] - p, tri[:, 1] - p), t[:, 0])
-                o2 = _snap(_det3(d, tri[:, 1] - p, tri[:, 2] - p), t[:, 0])
-                o3 = _snap(_det3(d, tri[:, 2] - p, tri[:, 0] - p), t[:, 0])
+                o1, o2, o3 = _edge_orientations(d, tri - p[:, None, :], t[:, 0])
                 hit |= straddle & _same_sign3(o1, o2, o3)
         out[gen] = hit
 
@@ -126,8 +164,7 @@ def triangle_pairs_intersect(A, B, eps: float = 1e-12) -> np.ndarray:
         normal = np.where(
             (np.linalg.norm(nA[cop], axis=1) >= np.linalg.norm(nB[cop], axis=1))[:, None], nA[cop], nB[cop]
         )
-        tol2 = eps * L[cop] ** 2
-        out[cop] = _coplanar_intersect(A[cop], B[cop], normal, tol2) & (np.linalg.norm(normal, axis=1) > 0)
+        out[cop] = _coplanar_intersect(A[cop], B[cop], normal, eps * L[cop]) & (np.linalg.norm(normal, axis=1) > 0)
     return out
 
 
@@ -135,35 +172,34 @@ def segments_triangles_intersect(P, Q, A, eps: float = 1e-12) -> np.ndarray:
     """Bool (N,): does the closed segment P[i]Q[i] (N×3 each) meet the closed triangle A[i]
     (N×3×3)? For example, a vertex's path during a step against a face. Same predicates and
     tolerance as ``triangle_pairs_intersect``; segments in the triangle's plane are decided in 2D."""
-    P = np.asarray(P, dtype=float).reshape(-1, 3)
-    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
-    A = np.asarray(A, dtype=float).reshape(-1, 3, 3)
-    n = len(A)
+    P0 = np.asarray(P, dtype=float).reshape(-1, 3)
+    Q0 = np.asarray(Q, dtype=float).reshape(-1, 3)
+    A0 = np.asarray(A, dtype=float).reshape(-1, 3, 3)
+    n = len(A0)
     if n == 0:
         return np.zeros(0, bool)
+    P, Q, A = P0, Q0, A0
     o = A[:, :1, :]
     A = A - o
     P = P - o[:, 0]
     Q = Q - o[:, 0]
     L = np.maximum(np.abs(A).max(axis=(1, 2)), np.maximum(np.abs(P).max(axis=1), np.abs(Q).max(axis=1)))
     L = np.where(L > 0, L, 1.0)
-    tol3 = eps * L**3
+    rel = _orient_rel(eps, n)
     nA = np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0])
-    deg = np.linalg.norm(nA, axis=1) <= eps * L**2
-    sp = _snap(np.einsum("ni,ni->n", nA, P - A[:, 0]), tol3)
-    sq = _snap(np.einsum("ni,ni->n", nA, Q - A[:, 0]), tol3)
+    lA = np.linalg.norm(nA, axis=1)
+    deg = lA <= eps * L**2
+    sp = _snap(np.einsum("ni,ni->n", nA, P - A[:, 0]), eps * L * lA)  # distances within eps * L
+    sq = _snap(np.einsum("ni,ni->n", nA, Q - A[:, 0]), eps * L * lA)
     out = np.zeros(n, bool)
     gen = (sp * sq <= 0) & ~((sp == 0) & (sq == 0)) & ~deg
     if gen.any():
-        p, d, t, tt = P[gen], Q[gen] - P[gen], A[gen], tol3[gen]
-        o1 = _snap(_det3(d, t[:, 0] - p, t[:, 1] - p), tt)
-        o2 = _snap(_det3(d, t[:, 1] - p, t[:, 2] - p), tt)
-        o3 = _snap(_det3(d, t[:, 2] - p, t[:, 0] - p), tt)
-        out[gen] = _same_sign3(o1, o2, o3)
+        p, d, t = P0[gen], Q0[gen] - P0[gen], A0[gen]  # line tests: given coordinates
+        out[gen] = _same_sign3(*_edge_orientations(d, t - p[:, None, :], rel[gen]))
     cop = (sp == 0) & (sq == 0) & ~deg
     if cop.any():
         seg = np.stack([P[cop], Q[cop], Q[cop]], axis=1)  # a degenerate triangle: the segment
-        out[cop] = _coplanar_intersect(A[cop], seg, nA[cop], eps * L[cop] ** 2)
+        out[cop] = _coplanar_intersect(A[cop], seg, nA[cop], eps * L[cop])
     return out
 
 
@@ -315,7 +351,7 @@ def adjacent_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
         L = np.where(L > 0, L, 1.0)
         e = s2 - s1
         na, nb = np.cross(e, a - s1), np.cross(e, b - s1)
-        coplanar = np.abs(np.einsum("ni,ni->n", na, b - s1)) <= eps * L**3
+        coplanar = np.abs(np.einsum("ni,ni->n", na, b - s1)) <= eps * L * np.linalg.norm(na, axis=1)
         hit[two] = coplanar & (np.einsum("ni,ni->n", na, nb) > 0)
     return pairs[hit]
 

@@ -695,3 +695,59 @@ def test_points_near_surface_matches_closest_distance():
     d, _, _ = closest_points_on_mesh(v, f, p)
     for tol in (1e-3, 0.02, 0.1):
         np.testing.assert_array_equal(points_near_surface(v, f, p, tol), d <= tol)
+
+
+# Slivers beside near-coplanar neighbours: a sliver's normal is tiny, so a tolerance on signed
+# volumes (rather than on distances) used to call its neighbours "coplanar" and report overlaps
+# in projection that are not there (issue #4: the float32 focal body).
+
+
+def _sliver_pairs(gap, h=1e-7, tilt=1e-6, size=0.03, offset=(0.0, 0.0, 0.97), seed=0):
+    """A cap sliver (height h·size) and a triangle in nearly its plane, ``gap``·size beside it,
+    rotated and moved far from the origin relative to their size, as in a float32 focal body."""
+    A = np.array([[0, 0, 0], [1, 0, 0], [0.5, h, 0]])
+    B = np.array([[0.2, -gap, 0], [0.8, -gap, tilt], [0.5, -1, -tilt]])
+    R = random_rotation(np.random.default_rng(seed))
+    return (A @ R.T) * size + offset, (B @ R.T) * size + offset
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("gap", [1e-8, 1e-7, 1e-5])
+def test_sliver_beside_neighbour_is_not_an_intersection(gap, seed):
+    A, B = _sliver_pairs(gap, seed=seed)
+    assert not triangle_pairs_intersect(A[None], B[None])[0]
+    assert not triangle_pairs_intersect(B[None], A[None])[0]
+    assert not triangle_pairs_intersect(A[None], B[None], eps=0.0)[0]
+    # the sliver's long edge as a segment, and the neighbour's edge facing it: apart
+    assert not segments_triangles_intersect(A[:1], A[1:2], B[None])[0]
+    assert not segments_triangles_intersect(B[:1], B[1:2], A[None])[0]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sliver_touching_or_crossing_is_an_intersection(seed):
+    # the neighbour reaches across the sliver's long edge: they meet (in its plane)
+    A, B = _sliver_pairs(-1e-3, seed=seed)
+    assert triangle_pairs_intersect(A[None], B[None])[0]
+    assert triangle_pairs_intersect(B[None], A[None])[0]
+    # a triangle piercing the sliver
+    R = random_rotation(np.random.default_rng(seed))
+    C = (np.array([[0.5, 0.5e-7, -1], [0.5, 0.5e-7, 1], [0.6, 1, 0]]) @ R.T) * 0.03 + (0.0, 0.0, 0.97)
+    assert triangle_pairs_intersect(A[None], C[None])[0]
+
+
+def test_sliver_mesh_counts_agree_with_exact_signs():
+    # slivers beside near-coplanar neighbours, each pair in its own spot far from the origin:
+    # no pair is reported, as with plain floating-point signs; touching pairs still are
+    rng = np.random.default_rng(7)
+    vs, expect = [], 0
+    for i in range(40):
+        gap = -1e-3 if i % 8 == 0 else 10 ** rng.uniform(-7.5, -5)
+        a, b = _sliver_pairs(gap, seed=int(rng.integers(0, 99)), offset=(0.1 * (i % 7), 0.1 * (i // 7), 0.97))
+        vs.append(np.concatenate([a, b]))
+        expect += gap < 0
+    v = np.concatenate(vs)
+    f = np.arange(len(v)).reshape(-1, 3)
+    got = brute_force_intersections(v, f)
+    assert len(got) == expect
+    np.testing.assert_array_equal(got, brute_force_intersections(v, f, eps=0.0))
+    np.testing.assert_array_equal(self_intersections(v, f), got)
