@@ -12,7 +12,7 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import FloatProperty, IntProperty, StringProperty
+from bpy.props import IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
 from ..ffmg_addon.optics.detector import optimize_focus, save_through_focus_csv, spot, through_focus
@@ -20,8 +20,10 @@ from ..ffmg_addon.optics.errors import OpticsError
 from ..ffmg_addon.optics.mesh_trace import MeshTracer
 from ..ffmg_addon.optics.trace import reflect, transform_directions, transform_points
 from ..panels.settings import ray_params
+from . import props
 from .mesh_io import mesh_from_arrays
 from .mirror import mirror_surface_of
+from .props import ObjectModeOperator
 from .rays import MirrorGeometry, is_exact_mirror, link_new_object, make_active, point_cloud_mesh, trace_object
 from .sources import extra_sources
 
@@ -127,26 +129,13 @@ def _store_spot(context, detector, sp):
     return spot_obj
 
 
-class FFMG_OT_add_detector(bpy.types.Operator):
+class FFMG_OT_add_detector(ObjectModeOperator, bpy.types.Operator):
     """Add a detector plane across the active mirror's axis at its paraxial focus, linked to that mirror"""
 
     bl_idname = "ffmg.add_detector"
     bl_label = "Add Detector"
-    bl_options = {"REGISTER", "UNDO"}
 
-    size: FloatProperty(
-        name="Size",
-        default=0.0,
-        min=0.0,
-        soft_max=10.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Side of the square detector; 0 makes it half the mirror's aperture",
-    )
-
-    @classmethod
-    def poll(cls, context):
-        return context.mode == "OBJECT"
+    size: props.distance("Size", "Side of the square detector; 0 makes it half the mirror's aperture")
 
     def execute(self, context):
         mirror = context.active_object
@@ -178,12 +167,32 @@ class FFMG_OT_add_detector(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FFMG_OT_analyze_spot(bpy.types.Operator):
+class _DetectorOperator(ObjectModeOperator):
+    """Mixin: an operator on the active detector that traces the detector's mirror."""
+
+    def trace_detector(self, context):
+        """(detector, its mirror, the mirror's world-space ray records, plane point, plane normal)."""
+        det = context.active_object
+        mirror = _mirror_of(det)
+        records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
+        point, normal = _plane(det)
+        return det, mirror, records, point, normal
+
+    def distance_to_mirror(self, mirror, point) -> float:
+        return float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
+
+    def store_spot(self, context, det, sp, message):
+        _store_spot(context, det, sp)
+        make_active(context, det)
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+
+class FFMG_OT_analyze_spot(_DetectorOperator, bpy.types.Operator):
     """Trace the detector's mirror and measure the spot on the active detector: RMS radius about the centroid, geometric radius, centroid; optionally a through-focus table"""  # noqa: E501
 
     bl_idname = "ffmg.analyze_spot"
     bl_label = "Analyze Spot"
-    bl_options = {"REGISTER", "UNDO"}
 
     table_path: StringProperty(
         name="Through-Focus CSV",
@@ -191,38 +200,20 @@ class FFMG_OT_analyze_spot(bpy.types.Operator):
         default="",
         description="Write RMS and geometric radius against plane position along the normal to this CSV",
     )
-    table_range: FloatProperty(
-        name="Range",
-        default=0.0,
-        min=0.0,
-        soft_max=10.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Half-width of the through-focus scan; 0 uses a tenth of the mirror-to-detector distance",
+    table_range: props.distance(
+        "Range", "Half-width of the through-focus scan; 0 uses a tenth of the mirror-to-detector distance"
     )
     table_steps: IntProperty(name="Steps", default=41, min=2, max=10000, description="Planes in the scan")
-    source: IntProperty(
-        name="Source",
-        default=-1,
-        min=-1,
-        description="Measure only this source's rays (0 is the on-axis beam, 1… the off-axis sources); −1 uses all",
-    )
-
-    @classmethod
-    def poll(cls, context):
-        return context.mode == "OBJECT"
+    source: props.source("Measure")
 
     def execute(self, context):
-        det = context.active_object
         try:
-            mirror = _mirror_of(det)
-            records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
-            point, normal = _plane(det)
+            det, mirror, records, point, normal = self.trace_detector(context)
             mask = _source_mask(records, self.source)
             sp = spot(records, point, normal, mask)
             table = None
             if self.table_path:
-                r = self.table_range or 0.1 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
+                r = self.table_range or 0.1 * self.distance_to_mirror(mirror, point)
                 table = through_focus(records, point, normal, np.linspace(-r, r, self.table_steps), mask)
                 full = bpy.path.abspath(self.table_path)
                 os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
@@ -230,49 +221,26 @@ class FFMG_OT_analyze_spot(bpy.types.Operator):
         except (OpticsError, OSError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
-        _store_spot(context, det, sp)
-        make_active(context, det)
-        self.report(
-            {"INFO"}, f"RMS radius {sp.rms_radius:.6g}, geometric radius {sp.max_radius:.6g} ({sp.count:,} rays)"
-        )
-        return {"FINISHED"}
+        message = f"RMS radius {sp.rms_radius:.6g}, geometric radius {sp.max_radius:.6g} ({sp.count:,} rays)"
+        return self.store_spot(context, det, sp, message)
 
 
-class FFMG_OT_optimize_focus(bpy.types.Operator):
+class FFMG_OT_optimize_focus(_DetectorOperator, bpy.types.Operator):
     """Move the active detector along its normal to the position of least RMS spot radius (an exact bounded minimum)"""  # noqa: E501
 
     bl_idname = "ffmg.optimize_focus"
     bl_label = "Optimize Focus"
-    bl_options = {"REGISTER", "UNDO"}
 
-    search_range: FloatProperty(
-        name="Search Range",
-        default=0.0,
-        min=0.0,
-        soft_max=10.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="How far the detector may move either way along its normal; 0 allows half the "
-        "mirror-to-detector distance",
+    search_range: props.distance(
+        "Search Range",
+        "How far the detector may move either way along its normal; 0 allows half the mirror-to-detector distance",
     )
-    source: IntProperty(
-        name="Source",
-        default=-1,
-        min=-1,
-        description="Focus only this source's rays (0 is the on-axis beam, 1… the off-axis sources); −1 uses all",
-    )
-
-    @classmethod
-    def poll(cls, context):
-        return context.mode == "OBJECT"
+    source: props.source("Focus")
 
     def execute(self, context):
-        det = context.active_object
         try:
-            mirror = _mirror_of(det)
-            records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
-            point, normal = _plane(det)
-            r = self.search_range or 0.5 * float(np.linalg.norm(point - np.array(mirror.matrix_world)[:3, 3]))
+            det, mirror, records, point, normal = self.trace_detector(context)
+            r = self.search_range or 0.5 * self.distance_to_mirror(mirror, point)
             fr = optimize_focus(records, point, normal, (-r, r), _source_mask(records, self.source))
         except OpticsError as err:
             self.report({"ERROR"}, str(err))
@@ -281,10 +249,9 @@ class FFMG_OT_optimize_focus(bpy.types.Operator):
         mw.translation = Vector(fr.point.tolist())
         det.matrix_world = mw
         det["ffmg_focus_offset"] = float(fr.offset)
-        _store_spot(context, det, fr.spot)
-        make_active(context, det)
-        self.report({"INFO"}, f"Moved {fr.offset:+.6g} along the normal: RMS radius {fr.rms_radius:.6g}")
-        return {"FINISHED"}
+        return self.store_spot(
+            context, det, fr.spot, f"Moved {fr.offset:+.6g} along the normal: RMS radius {fr.rms_radius:.6g}"
+        )
 
 
 _classes = (FFMG_OT_add_detector, FFMG_OT_analyze_spot, FFMG_OT_optimize_focus)

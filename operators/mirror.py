@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatProperty, IntProperty
 from bpy_extras.object_utils import AddObjectHelper, object_data_add
 
 from ..ffmg_addon.mirrors import SHAPES, MirrorError, MirrorSurface, mirror_mesh
+from . import props
 from .mesh_io import mesh_from_arrays, set_smooth
+from .props import SurfaceMixin
 
 MIRROR_KEY = "ffmg_mirror"
 
@@ -33,78 +34,39 @@ def _loop_normals(verts, faces, vertex_normals, n_front):
     return normals.reshape(-1, 3)
 
 
-class FFMG_OT_add_mirror(AddObjectHelper, bpy.types.Operator):
+class FFMG_OT_add_mirror(SurfaceMixin, AddObjectHelper, bpy.types.Operator):
     """Add a mirror whose vertices lie on its exact surface (vertex at the origin, optical axis +Z, concave side +Z)"""
 
     bl_idname = "ffmg.add_mirror"
     bl_label = "Add Mirror"
     bl_options = {"REGISTER", "UNDO"}
 
-    shape: EnumProperty(name="Shape", items=SHAPES, default="SPHERICAL", description="Surface of the mirror")
-    radius_of_curvature: FloatProperty(
-        name="Radius of Curvature",
-        default=2.0,
-        min=1e-6,
-        soft_min=0.01,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Vertex radius of curvature R; the paraxial focus is at R/2 from the vertex",
+    shape: props.shape(SHAPES, "Surface of the mirror")
+    radius_of_curvature: props.radius_of_curvature(
+        "Vertex radius of curvature R; the paraxial focus is at R/2 from the vertex", soft_min=0.01
     )
-    aperture: FloatProperty(
-        name="Aperture",
-        default=1.5,
-        min=1e-6,
-        soft_min=0.01,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Diameter D of the mirror's rim (the trough's width); must be below 2R for a sphere",
+    aperture: props.aperture(
+        "Diameter D of the mirror's rim (the trough's width); must be below 2R for a sphere", soft_min=0.01
     )
-    conic_constant: FloatProperty(
-        name="Conic Constant",
-        default=0.0,
-        soft_min=-5.0,
-        soft_max=5.0,
-        description="Conic constant k: 0 sphere, −1 paraboloid, below −1 hyperboloid, between −1 and 0 prolate "
-        "ellipsoid, above 0 oblate ellipsoid",
+    conic_constant: props.conic_constant(
+        "Conic constant k: 0 sphere, −1 paraboloid, below −1 hyperboloid, between −1 and 0 prolate ellipsoid, "
+        "above 0 oblate ellipsoid"
     )
-    length: FloatProperty(
-        name="Length",
-        default=0.0,
-        min=0.0,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Length of the cylindrical trough along Y; 0 makes it as long as it is wide",
+    length: props.distance(
+        "Length", "Length of the cylindrical trough along Y; 0 makes it as long as it is wide", soft_max=100.0
     )
-    resolution: IntProperty(
-        name="Resolution",
-        default=32,
+    resolution: props.resolution(
+        "Rings of vertices from the centre to the rim (the trough: cells across half its width)",
         min=1,
         max=1000,
         soft_max=256,
-        description="Rings of vertices from the centre to the rim (the trough: cells across half its width)",
     )
-    thickness: FloatProperty(
-        name="Thickness",
-        default=0.0,
-        min=0.0,
+    thickness: props.distance(
+        "Thickness",
+        "Thickness of the mirror's substrate: 0 makes a single reflective sheet, more closes it with a back face "
+        "and a rim",
         soft_max=1.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Thickness of the mirror's substrate: 0 makes a single reflective sheet, more closes it with a "
-        "back face and a rim",
     )
-
-    def surface(self) -> MirrorSurface:
-        return MirrorSurface(
-            shape=self.shape,
-            radius_of_curvature=self.radius_of_curvature,
-            aperture=self.aperture,
-            conic_constant=self.conic_constant,
-            length=self.length,
-        )
 
     def draw(self, context):
         layout = self.layout

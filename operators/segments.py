@@ -12,15 +12,17 @@ import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 from bpy_extras.object_utils import AddObjectHelper, object_data_add
 
-from ..ffmg_addon.mirrors import SHAPES, MirrorError, MirrorSurface
+from ..ffmg_addon.mirrors import SHAPES, MirrorError
 from ..ffmg_addon.optics.errors import OpticsError
 from ..ffmg_addon.optics.segments import LAYOUTS, mirror_array, segmented_mirror
+from . import props
 from .mesh_io import mesh_from_arrays, set_smooth
+from .props import SurfaceMixin
 
 SEGMENT_LAYOUTS = LAYOUTS + (("ARRAY", "Array", "A grid of small mirrors aimed at a common focus"),)
 
 
-class FFMG_OT_add_segmented_mirror(AddObjectHelper, bpy.types.Operator):
+class FFMG_OT_add_segmented_mirror(SurfaceMixin, AddObjectHelper, bpy.types.Operator):
     """Add a segmented mirror (rings or hexagonal tiles of a parent surface, optionally tilted and displaced) or an array of small mirrors; each face records its segment"""  # noqa: E501
 
     bl_idname = "ffmg.add_segmented_mirror"
@@ -28,56 +30,17 @@ class FFMG_OT_add_segmented_mirror(AddObjectHelper, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     layout: EnumProperty(name="Layout", items=SEGMENT_LAYOUTS, default="RINGS", description="How the mirror is cut")
-    shape: EnumProperty(
-        name="Shape",
-        items=[s for s in SHAPES if s[0] != "CYLINDRICAL"],
-        default="SPHERICAL",
-        description="Parent surface of the segments (of each array mirror)",
+    shape: props.shape(
+        [s for s in SHAPES if s[0] != "CYLINDRICAL"], "Parent surface of the segments (of each array mirror)"
     )
-    radius_of_curvature: FloatProperty(
-        name="Radius of Curvature",
-        default=2.0,
-        min=1e-6,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Vertex radius of curvature R of the parent surface",
-    )
-    aperture: FloatProperty(
-        name="Aperture",
-        default=1.5,
-        min=1e-6,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Diameter of the parent mirror (of each array mirror)",
-    )
-    conic_constant: FloatProperty(
-        name="Conic Constant",
-        default=0.0,
-        soft_min=-5.0,
-        soft_max=5.0,
-        description="Conic constant k of a CONIC parent",
-    )
+    radius_of_curvature: props.radius_of_curvature("Vertex radius of curvature R of the parent surface")
+    aperture: props.aperture("Diameter of the parent mirror (of each array mirror)")
+    conic_constant: props.conic_constant("Conic constant k of a CONIC parent")
     rings: IntProperty(name="Rings", default=3, min=1, max=100, description="Concentric rings (Rings layout)")
-    tile: FloatProperty(
-        name="Tile Size",
-        default=0.0,
-        min=0.0,
-        soft_max=10.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Hexagon size across flats; 0 makes it a fifth of the aperture (Hexagonal layout)",
+    tile: props.distance(
+        "Tile Size", "Hexagon size across flats; 0 makes it a fifth of the aperture (Hexagonal layout)"
     )
-    gap: FloatProperty(
-        name="Gap",
-        default=0.0,
-        min=0.0,
-        soft_max=0.1,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Width of the gaps between segments",
-    )
+    gap: props.distance("Gap", "Width of the gaps between segments", soft_max=0.1)
     tilt: FloatProperty(
         name="Tilt",
         default=0.0,
@@ -86,47 +49,22 @@ class FFMG_OT_add_segmented_mirror(AddObjectHelper, bpy.types.Operator):
         soft_max=5.0,
         description="RMS tilt of each segment about its centre (degrees, random, seeded)",
     )
-    piston: FloatProperty(
-        name="Piston",
-        default=0.0,
-        min=0.0,
-        soft_max=0.1,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Largest random displacement of each segment along the axis",
-    )
+    piston: props.distance("Piston", "Largest random displacement of each segment along the axis", soft_max=0.1)
     seed: IntProperty(name="Seed", default=0, min=0, description="Seed of the random tilts and pistons")
     count_x: IntProperty(name="Mirrors X", default=3, min=1, max=50, description="Array mirrors along X")
     count_y: IntProperty(name="Mirrors Y", default=3, min=1, max=50, description="Array mirrors along Y")
-    spacing: FloatProperty(
-        name="Spacing",
-        default=0.0,
-        min=0.0,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Distance between array mirrors; 0 leaves a tenth of an aperture between",
+    spacing: props.distance(
+        "Spacing", "Distance between array mirrors; 0 leaves a tenth of an aperture between", soft_max=100.0
     )
-    focus_height: FloatProperty(
-        name="Focus Height",
-        default=0.0,
-        min=0.0,
-        soft_max=100.0,
-        subtype="DISTANCE",
-        unit="LENGTH",
-        description="Height of the array's common focus above its centre; 0 uses R/2",
+    focus_height: props.distance(
+        "Focus Height", "Height of the array's common focus above its centre; 0 uses R/2", soft_max=100.0
     )
-    resolution: IntProperty(
-        name="Resolution",
-        default=32,
-        min=2,
-        max=400,
-        soft_max=128,
-        description="Rings of vertices from centre to rim of the parent (of each array mirror)",
+    resolution: props.resolution(
+        "Rings of vertices from centre to rim of the parent (of each array mirror)", min=2, max=400, soft_max=128
     )
 
     def execute(self, context):
-        surface = MirrorSurface(self.shape, self.radius_of_curvature, self.aperture, self.conic_constant)
+        surface = self.surface()
         try:
             if self.layout == "ARRAY":
                 focus = (0.0, 0.0, self.focus_height or surface.paraxial_focus)

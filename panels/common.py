@@ -15,6 +15,19 @@ class FFMGPanel:
     bl_category = CATEGORY
 
 
+class RaysSubPanel(FFMGPanel):
+    """Mixin: a sub-panel of Rays and Focal Body."""
+
+    bl_parent_id = "FFMG_PT_rays"
+
+
+def split_layout(layout):
+    """The panel's layout with labels left of the fields and no animation decorators."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
 def operator_available(idname: str) -> bool:
     """True when an operator such as 'ffmg.cast_rays' is registered."""
     module, name = idname.split(".")
@@ -29,7 +42,9 @@ def draw_operator(layout, idname: str, **kwargs):
 
 
 def draw_props(layout, data, names):
+    """A column of ``data``'s properties ``names``, skipping those ``data`` does not have."""
     col = layout.column(align=True)
     for name in names:
-        col.prop(data, name)
+        if hasattr(data, name):
+            col.prop(data, name)
     return col

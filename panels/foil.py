@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .common import FFMGPanel, draw_operator, draw_props
+from .common import FFMGPanel, draw_operator, draw_props, split_layout
 
 # The groups follow the paper's Results section ("Simulation Setup").
 PARAMETER_GROUPS = (
@@ -73,10 +73,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
 
 def _group_panel(label, idname, names, order):
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        draw_props(layout, context.scene.ffmg, names)
+        draw_props(split_layout(self.layout), context.scene.ffmg, names)
 
     return type(
         idname,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .common import FFMGPanel, draw_operator, draw_props
+from .common import FFMGPanel, draw_operator, draw_props, split_layout
 
 
 class FFMG_PT_rays(FFMGPanel, bpy.types.Panel):
@@ -13,11 +13,8 @@ class FFMG_PT_rays(FFMGPanel, bpy.types.Panel):
     bl_order = 1
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = context.scene.ffmg
-        draw_props(layout, settings, ("ray_count", "grid_resolution", "min_density"))
+        layout = split_layout(self.layout)
+        draw_props(layout, context.scene.ffmg, ("ray_count", "grid_resolution", "min_density"))
         col = layout.column(align=True)
         draw_operator(col, "ffmg.cast_rays", icon="LIGHT_SUN")
         draw_operator(col, "ffmg.add_detector", icon="MESH_PLANE")

@@ -7,7 +7,7 @@ import json
 
 import bpy
 
-from .common import FFMGPanel, draw_operator, draw_props
+from .common import RaysSubPanel, draw_operator, draw_props, split_layout
 
 RAY_SETTINGS = ("sampling", "seed", "max_bounces", "mesh_tracer", "draw_ray_count")
 GRID_SETTINGS = ("layer_count", "layer_spacing", "grid_padding", "count_incoming", "keep_grid", "max_memory_mb")
@@ -22,27 +22,23 @@ class FFMG_UL_sources(bpy.types.UIList):
         row.prop(item, "ray_count", text="")
 
 
-class FFMG_PT_rays_settings(FFMGPanel, bpy.types.Panel):
+class FFMG_PT_rays_settings(RaysSubPanel, bpy.types.Panel):
     bl_label = "Sampling and Grid"
     bl_idname = "FFMG_PT_rays_settings"
-    bl_parent_id = "FFMG_PT_rays"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.ffmg
-        draw_props(layout, settings, [n for n in RAY_SETTINGS if hasattr(settings, n)])
-        draw_props(layout, settings, [n for n in GRID_SETTINGS if hasattr(settings, n)])
+        draw_props(layout, settings, RAY_SETTINGS)
+        draw_props(layout, settings, GRID_SETTINGS)
         col = layout.column(align=True)
         draw_operator(col, "ffmg.add_segmented_mirror", icon="MESH_ICOSPHERE")
 
 
-class FFMG_PT_rays_sources(FFMGPanel, bpy.types.Panel):
+class FFMG_PT_rays_sources(RaysSubPanel, bpy.types.Panel):
     bl_label = "Off-Axis Sources"
     bl_idname = "FFMG_PT_rays_sources"
-    bl_parent_id = "FFMG_PT_rays"
     bl_options = {"DEFAULT_CLOSED"}
 
     @classmethod
@@ -64,10 +60,9 @@ def _fmt(v, digits=6):
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
-class FFMG_PT_rays_results(FFMGPanel, bpy.types.Panel):
+class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
     bl_label = "Last Run"
     bl_idname = "FFMG_PT_rays_results"
-    bl_parent_id = "FFMG_PT_rays"
 
     def draw(self, context):
         layout = self.layout

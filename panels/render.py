@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .common import FFMGPanel, draw_operator
+from .common import FFMGPanel, draw_operator, split_layout
 
 
 class FFMG_PT_render(FFMGPanel, bpy.types.Panel):
@@ -13,9 +13,7 @@ class FFMG_PT_render(FFMGPanel, bpy.types.Panel):
     bl_order = 3
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         scene = context.scene
         col = layout.column(align=True)
         col.prop(scene, "frame_start", text="Frame Start")
