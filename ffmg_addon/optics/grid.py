@@ -2,10 +2,11 @@
 
 Each cell counts how many distinct incoming rays pass through it: every straight piece
 of a ray's reflected path (hit → next hit, and the half-line from the last hit to the
-grid's exit) is walked exactly through the grid (traversal.traverse), and a ray whose
-pieces cross the same cell twice still counts once there. The path length per cell (the
-light's summed length inside it, what optics packages' volume detectors report) adds
-every piece.
+grid's exit) is binned exactly, by column runs (runs.bin_rays) for rays of one piece and
+by the cell walk (traversal.traverse) for rays of several, and a ray whose pieces cross
+the same cell twice still counts once there. The path length per cell (the light's
+summed length inside it, what optics packages' volume detectors report) adds every
+piece; it is computed when first read.
 
 Focal body (the paper's "shell-based Focal Body"): the cells whose count is at least
 the floor ⌈min_density × incoming rays⌉, each with its density and its layer. Layers are
@@ -21,9 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import OpticsError
+from .runs import bin_rays
 from .traversal import GridSpec, check_memory, traverse
 
-BYTES_PER_CELL = 4 + 8 + 2 * 8  # int32 counts, float64 path length, bincount temporaries
+# int32 counts and float64 path lengths, kept; while binning, int64 totals and one dominant-axis
+# group's int64/float64 difference arrays, their bincount histograms and cumulative sums.
+BYTES_PER_CELL = 4 + 8 + 8 * 9
 
 
 def grid_memory_bytes(shape) -> float:
@@ -97,40 +101,73 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
     return centre - half, centre + half
 
 
-@dataclass
 class DensityGrid:
-    grid: GridSpec
-    counts: np.ndarray  # shape grid.shape, int32: distinct rays per cell
-    path_length: np.ndarray  # shape grid.shape, float64: summed light path inside each cell
+    """Distinct rays per cell (``counts``, int32, shape grid.shape) and the summed light path
+    inside each cell (``path_length``, float64), the latter computed when first read
+    unless asked for up front."""
+
+    def __init__(self, grid: GridSpec, counts: np.ndarray, path_length=None, compute_path_length=None):
+        self.grid = grid
+        self.counts = counts
+        self._path_length = path_length
+        self._compute = compute_path_length
+
+    @property
+    def path_length(self) -> np.ndarray:
+        if self._path_length is None and self._compute is not None:
+            self._path_length = self._compute()
+            self._compute = None
+        return self._path_length
+
+
+def _path_lengths(records, grid: GridSpec, include_incoming: bool) -> np.ndarray:
+    """Summed length of every piece of light inside each cell (no de-duplication needed)."""
+    _, start, dirs, length = records.segments(include_incoming)
+    _, plen = bin_rays(start, dirs, 0.0, length, grid, with_lengths=True)
+    return plen.reshape(grid.shape)
 
 
 def density_grid(
-    records, grid: GridSpec, include_incoming: bool = False, max_memory_mb: float = 2048.0, chunk: int = 32768
+    records,
+    grid: GridSpec,
+    include_incoming: bool = False,
+    max_memory_mb: float = 2048.0,
+    chunk: int = 32768,
+    path_lengths: bool | None = None,
 ) -> DensityGrid:
-    """Count each ray once in each cell it passes, and the path length per cell."""
+    """Count each ray once in each cell it passes, and the path length per cell.
+
+    Rays of one straight piece (the usual case: one reflection, incoming light not
+    counted) are binned by column runs (runs.bin_rays); rays of several pieces are
+    walked cell by cell (traversal.traverse) and de-duplicated, so a ray whose pieces
+    share a cell still counts once there. ``path_lengths`` True computes the lengths
+    now, False never, None (default) when ``path_length`` is first read.
+    """
     check_memory(grid_memory_bytes(grid.shape), "The density grid", max_memory_mb)
     ray, start, dirs, length = records.segments(include_incoming)
     ncell = grid.size
-    counts = np.zeros(ncell, dtype=np.int64)
-    plen = np.zeros(ncell, dtype=np.float64)
-    # Rays with a single piece are counted directly; rays with several are de-duplicated.
+    now = path_lengths is True
     pieces = np.bincount(ray, minlength=len(records.valid))
     multi = pieces[ray] > 1
-    for sel, dedupe in ((np.flatnonzero(~multi), False), (np.flatnonzero(multi), True)):
-        if len(sel) == 0:
-            continue
+    single = np.flatnonzero(~multi)
+    counts, plen = bin_rays(start[single], dirs[single], 0.0, length[single], grid, with_lengths=now)
+    sel = np.flatnonzero(multi)
+    if len(sel):
         pairs = []
-        for r, c, L in traverse(start[sel], dirs[sel], 0.0, length[sel], grid, chunk=chunk, with_rays=dedupe):
+        for r, c, L in traverse(start[sel], dirs[sel], 0.0, length[sel], grid, chunk=chunk):
             c = c.astype(np.intp)  # bincount converts to intp anyway: once, not twice
-            plen += np.bincount(c, weights=L, minlength=ncell)
-            if dedupe:
-                pairs.append(ray[sel][r].astype(np.int64) * ncell + c)
-            else:
-                counts += np.bincount(c, minlength=ncell)
-        if dedupe and pairs:
+            if now:
+                plen += np.bincount(c, weights=L, minlength=ncell)
+            pairs.append(ray[sel][r].astype(np.int64) * ncell + c)
+        if pairs:
             u = np.unique(np.concatenate(pairs))
             counts += np.bincount(u % ncell, minlength=ncell)
-    return DensityGrid(grid, counts.astype(np.int32).reshape(grid.shape), plen.reshape(grid.shape))
+    counts = counts.astype(np.int32).reshape(grid.shape)
+    if now:
+        return DensityGrid(grid, counts, plen.reshape(grid.shape))
+    if path_lengths is None:
+        return DensityGrid(grid, counts, compute_path_length=lambda: _path_lengths(records, grid, include_incoming))
+    return DensityGrid(grid, counts)
 
 
 @dataclass

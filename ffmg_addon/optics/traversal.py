@@ -94,6 +94,9 @@ def traverse(
             wall = lo + (idx + (step > 0)) * grid.cell
             # A huge finite time (not inf) for axes the ray does not move along: inf · 0 is NaN.
             tmax = np.where(step != 0, (wall - o) * inv, _NEVER)
+            # An entry point rounded onto the far side of a wall the ray crosses at (or just
+            # before) its entry puts that wall behind it: cross it at the entry, not earlier.
+            np.maximum(tmax, t_cur[:, None], out=tmax)
             tdelta = np.where(step != 0, grid.cell * np.abs(inv), _NEVER)
         # The grid exit is already in t_end (clip_to_box), so a ray stops when its next wall
         # lies beyond t_end; a wall crossed at the exit by round-off leaves a visit shorter

@@ -156,3 +156,16 @@ def test_memory_refusal_before_allocating():
     assert g.shape == (8, 4, 2)
     with pytest.raises(OpticsError):
         make_grid([0, 0, 0], [0, 0, 0], 8)
+
+
+def test_an_entry_rounded_across_a_wall_does_not_walk_backwards():
+    # The ray starts on the wall x = 4 and drifts off it (d_x ≈ −1e-16); its entry point
+    # rounds back onto that wall, so the walk's first wall time lies before the entry.
+    # The walk must cross it at the entry, not restart from t = 0 (which doubled the length).
+    g = GridSpec(np.array([2.0, -2.0, 0.0]), 1.0, (9, 5, 1))
+    d = np.array([[-9.19934398e-17, 8.94427191e-01, 4.47213595e-01]])
+    d /= np.linalg.norm(d)
+    o = np.array([[4.0, -3.0, -1.0]])
+    _, c, L = next(traverse(o, d, 0.0, np.inf, g))
+    assert [np.unravel_index(x, g.shape)[:2] for x in c] == [(1, 1), (1, 2), (1, 3)][: len(c)]
+    assert L.sum() == pytest.approx(2 / d[0, 2] - 1 / d[0, 2], abs=1e-9)
