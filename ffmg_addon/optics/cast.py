@@ -117,7 +117,7 @@ def trace_surface_world(surface, matrix=None, params: RayParams | None = None, e
     )
     res = trace_surface(surface, rays.origins, rays.directions, params.max_bounces)
     origins = rays.origins
-    if matrix is not None:
+    if matrix is not None and not np.array_equal(np.asarray(matrix, dtype=float), np.eye(4)):
         res = result_to_world(res, matrix)  # refuses uneven scale or shear
         origins = transform_points(exact_similarity(matrix), origins)
     return RayRecords.from_trace(origins, rays.source, res)

@@ -152,14 +152,54 @@ def trace(intersector, origins, dirs, max_bounces: int = 4) -> TraceResult:
     return TraceResult(valid, last_hit, final_d, bounces, segment, path, first_normal, truncated)
 
 
+def cannot_return(surface, p, d):
+    """True for rays leaving the mirror at ``p`` along ``d`` that provably never meet it again.
+
+    The mirror is the height field z = sag(ρ) over its aperture, with ρ = √(x² + y²) (|x|
+    for the trough) and sag non-decreasing in ρ, so it lies below z_top = sag at the rim.
+    A ray rising from p (d_z > 0) is above z_top after t_top = (z_top − p_z) / d_z. ρ² along
+    the ray is a convex quadratic in t, so if ρ(t_top) ≤ ρ(p) then ρ(t) ≤ ρ(p) on the whole
+    of [0, t_top], hence sag(ρ(t)) ≤ sag(ρ(p)) = p_z < p_z + t d_z: the ray stays above
+    the mirror until it is above all of it. (Margins keep round-off on the safe side.)
+    """
+    half = surface.aperture / 2
+    trough = surface.shape == "CYLINDRICAL"
+    z_top = float(surface.sag(half, 0.0))
+    scale = surface.radius_of_curvature + surface.aperture
+    dz = d[:, 2]
+    rising = dz > 1e-6
+    t_top = np.maximum(z_top + 1e-9 * scale - p[:, 2], 0.0) / np.where(rising, dz, 1.0)
+    q = p + t_top[:, None] * d
+    if trough:
+        rho_p, rho_q = p[:, 0] ** 2, q[:, 0] ** 2
+    else:
+        rho_p, rho_q = p[:, 0] ** 2 + p[:, 1] ** 2, q[:, 0] ** 2 + q[:, 1] ** 2
+    return rising & (rho_q <= rho_p - 1e-9 * half**2)
+
+
 def surface_intersector(surface, segment_of=None):
-    """An intersector for trace() on an exact MirrorSurface (local frame)."""
+    """An intersector for trace() on an exact MirrorSurface (local frame).
+
+    Rays leaving the surface that provably cannot meet it again (cannot_return) skip the
+    intersection test: a collimated beam on a shallow mirror is then traced once.
+    """
     scale = surface.radius_of_curvature + surface.aperture
 
     def run(o, d, on_surface, last):
-        t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
-        seg = np.zeros(len(o), dtype=np.int64) if segment_of is None else segment_of(hit)
-        return t, hit, n, seg, np.zeros(len(o), dtype=np.int64)
+        n_rays = len(o)
+        test = np.arange(n_rays)
+        if on_surface.any():
+            test = np.flatnonzero(~(on_surface & cannot_return(surface, o, d)))
+        t = np.full(n_rays, np.inf)
+        hit = np.array(o, dtype=float)
+        n = np.full((n_rays, 3), np.nan)
+        if len(test) == n_rays:
+            t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
+        elif len(test):
+            os_ = on_surface[test]
+            t[test], hit[test], n[test] = intersect_surface(surface, o[test], d[test], os_, t_min=1e-12 * scale * os_)
+        seg = np.zeros(n_rays, dtype=np.int64) if segment_of is None else segment_of(hit)
+        return t, hit, n, seg, np.zeros(n_rays, dtype=np.int64)
 
     return run
 

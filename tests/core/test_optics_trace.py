@@ -214,3 +214,39 @@ def test_world_transform_of_a_similarity():
     assert similarity_scale(bad) is None
     with pytest.raises(OpticsError):
         result_to_world(r, bad)
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        MirrorSurface("SPHERICAL", 2.0, 1.0),
+        MirrorSurface("SPHERICAL", 1.0, 1.98),  # nearly a hemisphere: many rays bounce again
+        MirrorSurface("PARABOLIC", 0.5, 3.0),
+        MirrorSurface("CONIC", 1.0, 1.6, conic_constant=-2.5),
+        MirrorSurface("CONIC", 1.0, 1.2, conic_constant=0.4),
+        MirrorSurface("CYLINDRICAL", 1.0, 1.9, length=2.0),
+    ],
+)
+def test_skipping_rays_that_cannot_return_changes_nothing(surface):
+    """The re-bounce filter (trace.cannot_return) only skips tests whose answer is a miss."""
+    from ffmg_addon.optics.trace import cannot_return, trace
+
+    scale = surface.radius_of_curvature + surface.aperture
+
+    def plain(o, d, on_surface, last):
+        t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
+        z = np.zeros(len(o), dtype=np.int64)
+        return t, hit, n, z, z
+
+    sources = [Source(3000), Source(2000, 12.0, 30.0), Source(2000, 35.0, 200.0)]
+    rays = make_rays(aperture_for_surface(surface), sources, "RANDOM", 5)
+    a = trace_surface(surface, rays.origins, rays.directions, max_bounces=6)
+    b = trace(plain, rays.origins, rays.directions, max_bounces=6)
+    for field in ("valid", "bounces", "truncated", "segment"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    for field in ("path", "hit", "direction", "first_normal"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    # And it does skip: on a shallow mirror every on-axis reflected ray is proven not to return.
+    if surface.radius_of_curvature == 2.0:
+        v = a.valid & (rays.source == 0)
+        assert cannot_return(surface, a.first_hit[v], a.direction[v]).all()
