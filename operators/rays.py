@@ -16,7 +16,7 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import StringProperty
+from bpy.props import EnumProperty, StringProperty
 
 from ..ffmg_addon.mirrors import MirrorError
 from ..ffmg_addon.optics.analytic import validation_summary
@@ -26,6 +26,7 @@ from ..ffmg_addon.optics.mesh_trace import MeshTracer, interpolated_normals
 from ..ffmg_addon.optics.records import save_csv, save_npz
 from ..ffmg_addon.optics.trace import similarity_scale, transform_points
 from ..panels.settings import ray_params
+from .grid_image import GRID_OUTPUTS, density_atlas, new_grid_image
 from .mesh_io import mesh_from_arrays, vertices_of
 from .mirror import MIRROR_KEY, mirror_surface_of
 from .sources import extra_sources
@@ -272,6 +273,14 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         description="Name of an object whose world bounding box is the density grid; empty fits the grid around "
         "where the reflected rays converge",
     )
+    grid_output: EnumProperty(
+        name="Keep Grid As",
+        items=GRID_OUTPUTS,
+        default="NONE",
+        options={"SKIP_SAVE"},
+        description="Also keep the whole density grid to look at: Image packs a float image into the .blend, the "
+        "grid's z slices side by side (density ÷ the highest count); left unset, the scene's setting decides",
+    )
 
     @classmethod
     def poll(cls, context):
@@ -287,7 +296,13 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             records, surface, path = trace_object(context, obj, params, extra_sources(scene))
             result = cast_records(records, params, box, path, t0)
             summary = validation_summary(records, surface, np.array(obj.matrix_world)) if surface else None
+            atlas = density_atlas(result.density.counts, params.max_memory_mb) if self._keep_image(scene) else None
             self._export(records, summary)
+            image = (
+                new_grid_image("Density", atlas, result.density.grid, result.stats["max_density"])
+                if atlas is not None
+                else None
+            )
         except (OpticsError, OSError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
@@ -300,6 +315,10 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         store_stats(cloud, result.stats)
         store_stats(obj, result.stats)
         cloud["ffmg_layer_thresholds"] = [float(x) for x in body.thresholds]
+        if image is not None:  # the focal body owns it (an ID property is a user), named after it
+            image.name = f"{cloud.name} Density"
+            image["ffmg_focal_body"] = cloud.name
+            cloud["ffmg_grid_image"] = image
         if summary is not None:
             text = json.dumps(summary)
             cloud["ffmg_validation"] = text
@@ -336,6 +355,11 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             f"{s['cells_in_body']:,} cells at ≥ {s['density_floor']} rays",
         )
         return {"FINISHED"}
+
+    def _keep_image(self, scene) -> bool:
+        if self.properties.is_property_set("grid_output"):
+            return self.grid_output == "IMAGE"
+        return getattr(scene.ffmg, "grid_output", "NONE") == "IMAGE"
 
     def _box(self, context):
         if not self.box_object:

@@ -10,7 +10,15 @@ import bpy
 from .common import RaysSubPanel, draw_operator, draw_props, split_layout
 
 RAY_SETTINGS = ("sampling", "seed", "max_bounces", "mesh_tracer", "draw_ray_count")
-GRID_SETTINGS = ("layer_count", "layer_spacing", "grid_padding", "count_incoming", "keep_grid", "max_memory_mb")
+GRID_SETTINGS = (
+    "layer_count",
+    "layer_spacing",
+    "grid_padding",
+    "count_incoming",
+    "keep_grid",
+    "grid_output",
+    "max_memory_mb",
+)
 
 
 class FFMG_UL_sources(bpy.types.UIList):
@@ -33,6 +41,10 @@ class FFMG_PT_rays_settings(RaysSubPanel, bpy.types.Panel):
         draw_props(layout, settings, RAY_SETTINGS)
         draw_props(layout, settings, GRID_SETTINGS)
         col = layout.column(align=True)
+        if not hasattr(settings, "grid_output"):  # no scene setting: the option on the operator itself
+            props = draw_operator(col, "ffmg.cast_rays", text="Cast Rays, Keep Grid Image", icon="IMAGE_DATA")
+            if props is not None:
+                props.grid_output = "IMAGE"
         draw_operator(col, "ffmg.add_segmented_mirror", icon="MESH_ICOSPHERE")
 
 
@@ -86,6 +98,10 @@ class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
                 text=f"Time: trace {obj.get('ffmg_trace_seconds', 0):.2f} s, "
                 f"grid {obj.get('ffmg_grid_seconds', 0):.2f} s"
             )
+        image = obj.get("ffmg_grid_image")
+        if image is not None:
+            shown = True
+            col.label(text=f"Grid image: {image.name} ({image.size[0]}×{image.size[1]})", icon="IMAGE_DATA")
         if "ffmg_validation" in obj:
             shown = True
             v = json.loads(obj["ffmg_validation"])
