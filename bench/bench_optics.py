@@ -17,12 +17,25 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import numpy as np  # noqa: E402
+
 from ffmg_addon.mirrors import MirrorSurface, mirror_mesh  # noqa: E402
 from ffmg_addon.optics.grid import convergence_bounds, density_grid, focal_body, make_grid  # noqa: E402
 from ffmg_addon.optics.mesh_trace import MeshTracer  # noqa: E402
 from ffmg_addon.optics.records import RayRecords  # noqa: E402
+from ffmg_addon.optics.runs import bin_rays  # noqa: E402
 from ffmg_addon.optics.sources import Source, aperture_for_surface, make_rays  # noqa: E402
 from ffmg_addon.optics.trace import trace, trace_surface  # noqa: E402
+from ffmg_addon.optics.traversal import traverse  # noqa: E402
+
+
+def walk_counts(rec, grid):
+    """Counts by the reference cell walk (traversal.traverse), for comparison."""
+    counts = np.zeros(grid.size, dtype=np.int64)
+    v = rec.valid
+    for _, c, _ in traverse(rec.hit[v], rec.direction[v], 0.0, np.inf, grid, with_rays=False):
+        counts += np.bincount(c.astype(np.intp), minlength=grid.size)
+    return counts
 
 
 def best(fn, repeat):
@@ -54,18 +67,25 @@ def operator_bench(a, report):
     bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=2.0, aperture=1.0, resolution=a.mesh_rings)
     mirror = bpy.context.active_object
 
+    inner = []
+
     def cast():
         bpy.context.view_layer.objects.active = mirror
         assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
-        return bpy.context.active_object
+        cloud = bpy.context.active_object
+        inner.append((cloud["ffmg_trace_seconds"] + cloud["ffmg_grid_seconds"], cloud["ffmg_trace_seconds"]))
+        return cloud
 
     t, cloud = best(cast, a.repeat)
     shape = "×".join(str(int(x)) for x in cloud["ffmg_grid_shape"])
+    tg, ts = min(inner)
+    gs = tg - ts
     report(
         "cast_rays_operator_analytic",
         t,
-        extra=f"(trace {cloud['ffmg_trace_seconds']:.3f} s, grid {cloud['ffmg_grid_seconds']:.3f} s, {shape})",
+        extra=f"(trace {ts:.3f} s, grid {gs:.3f} s, {shape}; the rest is the validation summary and Blender data)",
     )
+    report("cast_rays_analytic_trace_plus_grid", tg, extra="(the issue's goal: at most bvhtree_python_loop)")
     del mirror["ffmg_mirror"]
     for tracer in ("BVH", "NUMPY"):
         scene.ffmg.mesh_tracer = tracer
@@ -110,14 +130,23 @@ def main(argv=None):
     report("mesh_trace", t, extra=f"({len(f)} triangles; broad phase built in {t_build:.3f} s)")
     results["mesh_triangles"] = len(f)
 
-    lo, hi = convergence_bounds(rec, 0.1)
+    t, (lo, hi) = best(lambda: convergence_bounds(rec, 0.1), a.repeat)
+    report("grid_bounds", t, extra="(convergence_bounds: the auto box)")
     g_auto = make_grid(lo, hi, a.resolution)
+    shape = "×".join(str(x) for x in g_auto.shape)
+    stats = {}
     t, dg = best(lambda: density_grid(rec, g_auto), a.repeat)
-    report("binning_auto_box", t, extra=f"(grid {g_auto.shape[0]}×{g_auto.shape[1]}×{g_auto.shape[2]})")
+    bin_rays(rec.hit[rec.valid], rec.direction[rec.valid], 0.0, np.inf, g_auto, with_lengths=False, stats=stats)
+    report("binning_auto_box", t, extra=f"(grid {shape}; counts, column runs; {stats['walked']} rays left to the walk)")
+    t, _ = best(lambda: density_grid(rec, g_auto, path_lengths=True), a.repeat)
+    report("binning_auto_box_lengths", t, extra=f"(grid {shape}; counts and path lengths)")
+    t, ref = best(lambda: walk_counts(rec, g_auto), a.repeat)
+    assert np.array_equal(ref, dg.counts.ravel()), "column runs and the cell walk disagree"
+    report("binning_auto_box_walk", t, extra=f"(grid {shape}; counts by the reference cell walk, equal)")
     c, half = (lo + hi) / 2, (hi - lo).max() / 2
     g_cube = make_grid(c - half, c + half, a.resolution)
     t, dgc = best(lambda: density_grid(rec, g_cube), a.repeat)
-    report("binning_cube", t, extra=f"(grid {g_cube.shape[0]}×{g_cube.shape[1]}×{g_cube.shape[2]})")
+    report("binning_cube", t, extra=f"(grid {g_cube.shape[0]}×{g_cube.shape[1]}×{g_cube.shape[2]}; counts)")
     t, fb = best(lambda: focal_body(dg.counts, g_auto, n, 0.01), a.repeat)
     print(f"{'focal_body':<28} {t:8.3f} s  ({len(fb.density)} cells at ≥ 1%)")
 

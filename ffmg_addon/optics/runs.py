@@ -39,6 +39,7 @@ import numpy as np
 from .traversal import GridSpec, clip_to_box, traverse
 
 _FLUSH = 1 << 22  # buffered event indices before a bincount into the difference arrays
+_SLACK = 1.0  # rows of a chunk have between n and _SLACK·n events (padding is masked)
 
 
 def _shift_add(D, C, s, sign):
@@ -87,7 +88,7 @@ class _Acc:
     def _flush_key(self, key):
         step, sign = key
         idx_l, wr_l, wf_l, _ = self.buf.pop(key)
-        idx = np.concatenate(idx_l)
+        idx = np.concatenate(idx_l).astype(np.intp, copy=False)
         m = self.size + 1  # the last slot collects padding elements
         C = np.bincount(idx, minlength=m)[: self.size]
         _shift_add(self.counts, C, 0, sign)
@@ -113,13 +114,15 @@ class _Acc:
             self.plus, self.minus, self.widx, self.wval = [], [], [], []
 
 
-def _chunks(n_sorted, budget, slack: float = 1.25):
+def _chunks(n_sorted, budget):
     """Row ranges [i, j) of rays sorted by event count: about ``budget`` elements each, and
-    rows padded to the longest in the chunk by at most ``slack`` (+2) of the shortest."""
+    rows padded to the longest in the chunk by at most ``_SLACK`` × the shortest (1: rows
+    of one length only, which measured fastest: no padding to mask)."""
+    slack = _SLACK
     out, i, n = [], 0, len(n_sorted)
     while i < n:
         n0 = int(n_sorted[i])
-        j_waste = int(np.searchsorted(n_sorted, int(slack * n0) + 2, side="right"))
+        j_waste = int(np.searchsorted(n_sorted, int(slack * n0), side="right"))
         j = min(j_waste, i + max(1, budget // max(n0, 1)))
         while j - i > 1 and (j - i) * int(n_sorted[j - 1]) > 2 * budget:
             j = i + (j - i) // 2
@@ -146,6 +149,7 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     cuts = np.flatnonzero(np.diff(cls)) + 1
     segs = zip(np.concatenate(([0], cuts)), np.concatenate((cuts, [len(rows)])))
     trash = acc.size
+    itype = np.int32 if acc.size < 2**31 - 1 else np.int64
     for c0, c1 in segs:
         sb, so = int(step_b[rows[c0]]), int(step_o[rows[c0]])
         for i, j in _chunks(nr[c0:c1], budget):
@@ -155,11 +159,11 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
             ef = np.arange(M, dtype=float)
             sig = np.multiply.outer(h[sel], ef)
             sig += s1[sel, None]
-            k = sig.astype(np.int64)
+            k = sig.astype(itype)  # int32 where it fits: casts and sums a third faster
             f = sig - k
             q = np.multiply.outer(r[sel], ef)
             q += q1[sel, None]
-            jq = q.astype(np.int64)
+            jq = q.astype(itype)
             if sign > 0:
                 # A crossing near a slab plane, or near a wall of the other axis (a near-corner,
                 # or the box's side), is left to the exact walk.
@@ -178,10 +182,10 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
                         valid = valid[keep]
             elif ragged:
                 valid = np.arange(M) < n_ev[sel, None]
-            flat = jq * so
+            flat = jq * itype(so)
             flat += k
-            flat += base[sel, None]
-            flat += np.arange(0, M * sb, sb, dtype=np.int64)[:M]
+            flat += base[sel, None].astype(itype)
+            flat += np.arange(0, M * sb, sb, dtype=itype)[:M]
             if ragged:
                 flat[~valid] = trash
             wr = wf = None

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ffmg_addon.mirrors import MirrorSurface
+from ffmg_addon.optics import runs
 from ffmg_addon.optics.grid import convergence_bounds, density_grid, make_grid
 from ffmg_addon.optics.records import RayRecords
 from ffmg_addon.optics.runs import bin_rays
@@ -52,8 +53,11 @@ def test_random_rays_match_the_walk(seed):
     t0 = np.where(rng.random(n) < 0.3, rng.uniform(0, 2, n) * grid.cell, 0.0)
     t1 = np.where(rng.random(n) < 0.5, np.inf, t0 + rng.uniform(0, 6, n) * grid.cell * max(shape))
     assert_same(o, d, t0, t1, grid)
-    # Small event chunks exercise the chunking and the padding of ragged rows.
+    # Small event chunks exercise the chunking, and a slack the padding of ragged rows.
     assert_same(o, d, t0, t1, grid, budget=64)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runs, "_SLACK", 1.6)
+        assert_same(o, d, t0, t1, grid, budget=512)
 
 
 @pytest.mark.parametrize("seed", range(12))
