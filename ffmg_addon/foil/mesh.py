@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, cKDTree
+
+from ..geometry.closest import point_triangle_distance
+from ..geometry.intersect import adjacent_intersections, intersecting_pairs_between
 
 
 class FoilError(ValueError):
@@ -18,6 +21,15 @@ class FoilError(ValueError):
 MERGE_TOL = 1e-9
 # A cloud thinner than this fraction of its extent is wrapped as a flat cloud (inflated slab).
 FLAT_RATIO = 1e-3
+# Edge flips that remove slivers: an edge is flat enough to flip when the two diagonals of its
+# quad pass within FLIP_FLAT_REL x the quad's size of each other; a flip within FLIP_ON_TOL
+# (normalised units) of flat leaves the surface where it was.
+FLIP_FLAT_REL = 1e-3
+FLIP_ON_TOL = 1e-10
+# Caps the flips cannot remove (points next to the hull would end up outside) have their long
+# edge split at a vertex lifted TENT_HEIGHT x the cap's shorter edge off it.
+TENT_CAP_ANGLE = np.radians(1.0)
+TENT_HEIGHT = 0.1
 
 
 def check_points(points) -> np.ndarray:
@@ -86,7 +98,12 @@ def initial_hull(q: np.ndarray, inflate: float) -> tuple[np.ndarray, np.ndarray,
     """Step 1: the hull of the (normalised, unique) cloud.
 
     Returns (vertices, faces, point_id, flat): point_id[i] is the cloud point vertex i sits on
-    (-1 if none). A flat or nearly flat cloud is wrapped by the hull of the cloud shifted by
+    (-1 if none). Qhull's triangulation is cleaned of slivers by flat edge flips
+    (``improve_flat_triangulation``): faces and vertices are the hull's, triangulated with the
+    largest smallest angle its (nearly) planar parts allow, every point still inside or on it.
+    Caps no flip can remove get their long edge split at a vertex just outside (``tent_caps``;
+    such vertices have point_id -1).
+    A flat or nearly flat cloud is wrapped by the hull of the cloud shifted by
     ±inflate along its thin axis: a thin closed slab with every point strictly inside.
     """
     rel, axes = flatness(q)
@@ -111,9 +128,26 @@ def initial_hull(q: np.ndarray, inflate: float) -> tuple[np.ndarray, np.ndarray,
             base = ring - np.outer(ring @ n - c @ n, n)
             both = np.concatenate([base + off * n, base - off * n])
         verts, faces = oriented_hull(both)
-        return both[verts], faces, np.full(len(verts), -1, dtype=np.int64), True
+        x = both[verts]
+        faces, _ = improve_flat_triangulation(x, faces, points=q)
+        x, faces = _tent_all(x, faces)
+        return x, faces, np.full(len(x), -1, dtype=np.int64), True
     verts, faces = oriented_hull(q)
-    return q[verts].copy(), faces, verts.astype(np.int64), False
+    x = q[verts].copy()
+    faces, _ = improve_flat_triangulation(x, faces, points=q)
+    x, faces = _tent_all(x, faces)
+    pid = np.concatenate([verts.astype(np.int64), np.full(len(x) - len(verts), -1, np.int64)])
+    return x, faces, pid, False
+
+
+def _tent_all(x: np.ndarray, faces: np.ndarray, rounds: int = 8):
+    """``tent_caps`` until no cap is left that it can split (caps sharing a neighbour wait a round)."""
+    centre = x.mean(axis=0)
+    for _ in range(rounds):
+        x, faces, n = tent_caps(x, faces, centre)
+        if n == 0:
+            break
+    return x, faces
 
 
 # --------------------------------------------------------------------------- topology
@@ -145,6 +179,314 @@ def adjacency(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     i = np.concatenate([edges[:, 0], edges[:, 1]])
     j = np.concatenate([edges[:, 1], edges[:, 0]])
     return sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices))
+
+
+# --------------------------------------------------------------------------- triangle quality
+
+
+def _dot(u, v):
+    return np.einsum("...i,...i->...", u, v)
+
+
+def _cross(u, v):
+    return np.stack(
+        [
+            u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+            u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+            u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0],
+        ],
+        axis=-1,
+    )
+
+
+def _corner_angles(p: np.ndarray) -> np.ndarray:
+    """Interior angles (N×3) of triangles p (N×3×3)."""
+    u = p[:, [1, 2, 0]] - p
+    w = p[:, [2, 0, 1]] - p
+    return np.arctan2(np.sqrt(_dot(_cross(u, w), _cross(u, w))), _dot(u, w))
+
+
+def _half_edge_pairs(faces: np.ndarray, n_vertices: int):
+    """For every edge in exactly two faces: (face1, corner1, face2, corner2), where edge k of a
+    face joins corners k and k+1. Edges in one or more than two faces are left out."""
+    _, face_edge = edge_topology(faces, n_vertices)
+    e = face_edge.ravel()
+    order = np.argsort(e, kind="stable")
+    es = e[order]
+    counts = np.bincount(es)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    two = np.flatnonzero(counts == 2)
+    h1, h2 = order[first[two]], order[first[two] + 1]
+    return h1 // 3, h1 % 3, h2 // 3, h2 % 3
+
+
+def _points_unsafe_in_tetra(points_tree, points, tets, new_faces, on_tol):
+    """Bool (N,): some point lies in the closed tetrahedron tets[i] (4×3) farther than on_tol
+    from both new faces new_faces[i] (2×3×3): removing the tetrahedron would leave it outside."""
+    n = len(tets)
+    bad = np.zeros(n, bool)
+    if n == 0 or points_tree is None:
+        return bad
+    centre = tets.mean(axis=1)
+    radius = np.linalg.norm(tets - centre[:, None, :], axis=2).max(axis=1)
+    hits = points_tree.query_ball_point(centre, radius * (1 + 1e-9) + on_tol)
+    lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=n)
+    if lens.sum() == 0:
+        return bad
+    ti = np.repeat(np.arange(n), lens)
+    pi = np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(lens.sum()))
+    t, p = tets[ti], points[pi]
+    L = np.abs(t - p[:, None, :]).max(axis=(1, 2))
+    tol = 1e-12 * L**3
+    s = []
+    for k in range(4):  # signed volume with corner k replaced by the point
+        q = t.copy()
+        q[:, k] = p
+        s.append(np.einsum("ni,ni->n", q[:, 1] - q[:, 0], np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])))
+    s = np.stack(s, axis=1)
+    inside = np.all(s >= -tol[:, None], axis=1) | np.all(s <= tol[:, None], axis=1)
+    if not inside.any():
+        return bad
+    ti, p = ti[inside], p[inside]
+    f = new_faces[ti]
+    d1, _ = point_triangle_distance(p, f[:, 0, 0], f[:, 0, 1], f[:, 0, 2])
+    d2, _ = point_triangle_distance(p, f[:, 1, 0], f[:, 1, 1], f[:, 1, 2])
+    off = np.minimum(d1, d2) > on_tol
+    bad[ti[off]] = True
+    return bad
+
+
+def improve_flat_triangulation(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    points: np.ndarray | None = None,
+    flat_tol: float = FLIP_FLAT_REL,
+    on_tol: float = FLIP_ON_TOL,
+    max_rounds: int = 100,
+    active: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Lawson edge flips on (nearly) flat edges that raise the smaller angle of the two faces.
+
+    This removes the slivers a triangulation of coplanar or nearly coplanar points leaves
+    (Qhull's 'Qt' triangulation of merged facets, collinear points on a facet's rim): a cap
+    (a, m, b) with m on or next to ab is flipped with its neighbour (a, b, k) into (a, m, k),
+    (m, b, k). Only vertices stay where they are; the mesh stays closed, manifold and outward.
+
+    An edge ab with opposite vertices m, k is flipped to mk when: the quad is convex (the
+    diagonals cross inside ab, and on mk, m included), it is flat (the diagonals pass within
+    ``flat_tol`` × the quad's size of each other), no edge mk exists yet, both new faces keep
+    the old orientation, and the smaller of the six angles grows. A flip that is not flat to
+    ``on_tol`` (normalised units) moves the surface by a thin tetrahedron conv(a, b, m, k): it
+    is made only if no point of ``points`` lies in that tetrahedron farther than ``on_tol``
+    from the new faces (so every point stays enclosed), and undone if a new face meets another
+    face. Without ``points`` only flips flat to ``on_tol`` are made.
+
+    Each round flips an independent set (every face in at most one flip), vectorized; later
+    rounds look only at edges of faces just flipped. ``active`` (bool per face) limits the
+    first round to edges of those faces. It stops when no flip is left or after
+    ``max_rounds``. Returns (faces, number of flips).
+    """
+    x = np.asarray(verts, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64).copy()
+    nv = len(x)
+    tree = cKDTree(points) if points is not None and len(points) else None
+    blocked = np.zeros(0, np.int64)  # keys u*nv+w of edges whose flip was refused
+    total = 0
+    for _ in range(max_rounds):
+        f1, k1, f2, k2 = _half_edge_pairs(faces, nv)
+        if active is not None:  # only edges of faces that changed (or were asked for)
+            on = active[f1] | active[f2]
+            f1, k1, f2, k2 = f1[on], k1[on], f2[on], k2[on]
+        if len(f1) == 0:
+            break
+        r3 = np.arange(3)
+        F1 = np.take_along_axis(faces[f1], (k1[:, None] + r3) % 3, axis=1)  # (u, w, m)
+        F2 = np.take_along_axis(faces[f2], (k2[:, None] + r3) % 3, axis=1)  # (w, u, k)
+        u, w, m, k = F1[:, 0], F1[:, 1], F1[:, 2], F2[:, 2]
+        key = np.minimum(u, w) * np.int64(nv) + np.maximum(u, w)
+        # cheap filters first, on all edges: convex, flat quads
+        A, B, M, K = x[u], x[w], x[m], x[k]
+        ab, mk, am = B - A, K - M, M - A
+        cr = _cross(ab, mk)
+        den = _dot(cr, cr)
+        a2, c2 = _dot(ab, ab), _dot(mk, mk)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b_ = _dot(ab, mk)
+            d_ = -_dot(ab, am)
+            e_ = -_dot(mk, am)
+            s = (b_ * e_ - c2 * d_) / den
+            t = (a2 * e_ - b_ * d_) / den
+            twist = np.abs(_dot(am, cr)) / np.sqrt(den)
+        lim = flat_tol * np.sqrt(np.maximum(a2, c2))
+        if points is None:
+            lim = np.minimum(lim, on_tol)
+        ok = (m != k) & (den > 1e-24 * a2 * c2)
+        ok &= (s > 1e-9) & (s < 1 - 1e-9) & (t >= -1e-9) & (t < 1 - 1e-9) & (twist <= lim)
+        if len(blocked):
+            ok &= ~np.isin(key, blocked)
+        c0 = np.flatnonzero(ok)
+        if len(c0) == 0:
+            break
+        # then the angles and orientations of the survivors
+        old = np.stack([F1[c0], F2[c0]], axis=1)  # C×2×3
+        new = np.stack([np.stack([m[c0], u[c0], k[c0]], 1), np.stack([k[c0], w[c0], m[c0]], 1)], axis=1)
+        po, pn = x[old], x[new]  # C×2×3×3
+        old_min = _corner_angles(po.reshape(-1, 3, 3)).reshape(-1, 6).min(axis=1)
+        new_min = _corner_angles(pn.reshape(-1, 3, 3)).reshape(-1, 6).min(axis=1)
+        ok = new_min > old_min * (1 + 1e-6) + 1e-12
+        n_old = _cross(po[:, :, 1] - po[:, :, 0], po[:, :, 2] - po[:, :, 0]).sum(axis=1)
+        n_new = _cross(pn[:, :, 1] - pn[:, :, 0], pn[:, :, 2] - pn[:, :, 0])
+        ok &= np.all(np.einsum("nki,ni->nk", n_new, n_old) > 0, axis=1)
+        # compact everything to the survivors
+        c0, gain, new, pn = c0[ok], (new_min - old_min)[ok], new[ok], pn[ok]
+        f1, f2, m, k, key, twist = f1[c0], f2[c0], m[c0], k[c0], key[c0], twist[c0]
+        A, B, M, K = A[c0], B[c0], M[c0], K[c0]
+        edges, _ = edge_topology(faces, nv)  # a new edge mk must not exist already
+        nkey = np.minimum(m, k) * np.int64(nv) + np.maximum(m, k)
+        cand = np.flatnonzero(~np.isin(nkey, edges[:, 0] * np.int64(nv) + edges[:, 1]))
+        if len(cand) == 0:
+            break
+        # independent set: each face keeps its best flip; a flip goes ahead if both faces agree
+        order = cand[np.argsort(-gain[cand], kind="stable")]
+        rank = np.empty(len(order), np.int64)
+        rank[:] = np.arange(len(order))
+        best = np.full(len(faces), len(order), np.int64)
+        np.minimum.at(best, f1[order], rank)
+        np.minimum.at(best, f2[order], rank)
+        sel = order[(best[f1[order]] == rank) & (best[f2[order]] == rank)]
+        nkey = np.minimum(m[sel], k[sel]) * np.int64(nv) + np.maximum(m[sel], k[sel])
+        _, first = np.unique(nkey, return_index=True)
+        sel = sel[np.sort(first)]
+        thick = sel[twist[sel] > on_tol]
+        if len(thick):
+            tets = np.stack([A[thick], B[thick], M[thick], K[thick]], axis=1)
+            unsafe = _points_unsafe_in_tetra(tree, points, tets, pn[thick], on_tol)
+            if unsafe.any():
+                blocked = np.concatenate([blocked, key[thick[unsafe]]])
+                sel = np.setdiff1d(sel, thick[unsafe])
+                thick = thick[~unsafe]
+        if len(sel) == 0:
+            continue
+        trial = faces.copy()
+        trial[f1[sel]] = new[sel, 0]
+        trial[f2[sel]] = new[sel, 1]
+        while len(thick):  # undo the flips whose new faces meet others, until none does
+            bad = _flips_that_intersect(x, trial, f1[thick], f2[thick])
+            if not bad.any():
+                break
+            undo = thick[bad]
+            blocked = np.concatenate([blocked, key[undo]])
+            trial[f1[undo]] = faces[f1[undo]]
+            trial[f2[undo]] = faces[f2[undo]]
+            sel = np.setdiff1d(sel, undo)
+            thick = thick[~bad]
+        faces = trial
+        total += len(sel)
+        active = np.zeros(len(faces), bool)  # flips can only make their neighbours flippable
+        active[f1[sel]] = True
+        active[f2[sel]] = True
+    return faces, total
+
+
+def _flips_that_intersect(x, faces, g1, g2):
+    """Bool per flip (new faces g1[i], g2[i]): see ``_groups_that_intersect``."""
+    return _groups_that_intersect(x, faces, np.stack([g1, g2], axis=1))
+
+
+def _groups_that_intersect(x, faces, groups):
+    """Bool per group of new faces (G×k face ids): one of them meets a face it shares no vertex
+    with, or folds onto a face it shares vertices with."""
+    changed = groups.ravel()
+    group_of = np.full(len(faces), -1, np.int64)
+    group_of[changed] = np.repeat(np.arange(len(groups)), groups.shape[1])
+    bad = np.zeros(len(groups), bool)
+    pairs = intersecting_pairs_between(x, faces, changed)
+    # folds: adjacent pairs among the faces around the changed ones
+    near = np.isin(faces, np.unique(faces[changed])).any(axis=1)
+    sub = np.flatnonzero(near)
+    folds = sub[adjacent_intersections(x, faces[sub])] if len(sub) > 1 else np.zeros((0, 2), np.int64)
+    for pr in (pairs, folds):
+        g = group_of[pr.ravel()]
+        bad[g[g >= 0]] = True
+    return bad
+
+
+def tent_caps(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    centre: np.ndarray,
+    max_small: float = TENT_CAP_ANGLE,
+    height: float = TENT_HEIGHT,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Split the long edge of every cap the flips had to leave (a face (m, u, w) whose angle at
+    m is within ``max_small`` of 180°: m next to uw) at a new vertex c lifted off the edge.
+
+    c sits over the foot of m on uw, ``height`` × min(|mu|, |mw|) out along the direction from
+    ``centre`` (a point inside the hull), so the cap and its neighbour across uw become four
+    faces (m, u, c), (m, c, w), (w, c, k), (c, u, k) of decent shape. This only adds volume
+    (both pyramids over the old faces with apex c are checked to be outward), so every point
+    stays enclosed; a split whose new faces would meet other faces is not made. The new
+    vertices are not cloud points. Returns (vertices, faces, number of splits).
+    """
+    x = np.asarray(verts, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return x, faces, 0
+    ang = _corner_angles(x[faces])
+    km = np.argmax(ang, axis=1)
+    cap = np.flatnonzero(ang.max(axis=1) >= np.pi - max_small)
+    if len(cap) == 0:
+        return x, faces, 0
+    f1, k1, f2, k2 = _half_edge_pairs(faces, len(x))
+    other = np.full((len(faces), 3), -1, np.int64)  # face across edge k of each face, and its corner
+    other_k = np.full((len(faces), 3), -1, np.int64)
+    other[f1, k1], other[f2, k2] = f2, f1
+    other_k[f1, k1], other_k[f2, k2] = k2, k1
+    ke = (km[cap] + 1) % 3  # the long edge, opposite m
+    t2, t2k = other[cap, ke], other_k[cap, ke]
+    ok = (t2 >= 0) & ~np.isin(t2, cap)
+    cap, km, t2, t2k = cap[ok], km[cap[ok]], t2[ok], t2k[ok]
+    used = np.concatenate([cap, t2])
+    _, cnt = np.unique(used, return_counts=True)
+    if len(cap) == 0:
+        return x, faces, 0
+    once = np.isin(cap, used[np.isin(used, np.unique(used)[cnt == 1])]) & np.isin(t2, np.unique(used)[cnt == 1])
+    cap, km, t2, t2k = cap[once], km[once], t2[once], t2k[once]
+    r3 = np.arange(3)
+    T = np.take_along_axis(faces[cap], (km[:, None] + r3) % 3, axis=1)  # (m, u, w)
+    m, u, w = T[:, 0], T[:, 1], T[:, 2]
+    k = faces[t2, (t2k + 2) % 3]
+    M, U, W = x[m], x[u], x[w]
+    uw = W - U
+    s = np.clip(_dot(M - U, uw) / np.maximum(_dot(uw, uw), 1e-300), 0.05, 0.95)
+    foot = U + s[:, None] * uw
+    out = foot - centre
+    out /= np.maximum(np.linalg.norm(out, axis=1), 1e-300)[:, None]
+    h = height * np.minimum(np.linalg.norm(M - U, axis=1), np.linalg.norm(M - W, axis=1))
+    C = foot + h[:, None] * out
+    K = x[k]
+
+    def det(p0, p1, p2, q):
+        return _dot(_cross(p1 - p0, p2 - p0), q - p0)
+
+    # the apex must be outside both old faces: the region only grows
+    keep = (det(M, U, W, C) >= 0) & (det(W, U, K, C) > 0)
+    ids = np.flatnonzero(keep)
+    while len(ids):
+        nc = len(x) + np.arange(len(ids))
+        xn = np.concatenate([x, C[ids]])
+        fn = faces.copy()
+        fn[cap[ids]] = np.stack([m[ids], u[ids], nc], axis=1)
+        fn[t2[ids]] = np.stack([w[ids], nc, k[ids]], axis=1)
+        extra = np.concatenate([np.stack([m[ids], nc, w[ids]], axis=1), np.stack([nc, u[ids], k[ids]], axis=1)])
+        fn = np.concatenate([fn, extra])
+        nf = len(faces)
+        groups = np.stack([cap[ids], t2[ids], nf + np.arange(len(ids)), nf + len(ids) + np.arange(len(ids))], axis=1)
+        bad = _groups_that_intersect(xn, fn, groups)
+        if not bad.any():
+            return xn, fn, len(ids)
+        ids = ids[~bad]
+    return x, faces, 0
 
 
 # --------------------------------------------------------------------------- refinement
@@ -205,13 +547,23 @@ def mean_edge_length_per_vertex(verts: np.ndarray, edges: np.ndarray) -> np.ndar
 
 
 def refine_hull(
-    verts: np.ndarray, faces: np.ndarray, levels: int, target: float, gamma: float, is_hull: np.ndarray
+    verts: np.ndarray,
+    faces: np.ndarray,
+    levels: int,
+    target: float,
+    gamma: float,
+    is_hull: np.ndarray,
+    flip: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step 2: `levels` rounds of conforming midpoint subdivision.
 
     In each round a face is refined if one of its vertices has a mean edge length L_i above its
     threshold: target (L_min) at hull vertices, gamma * target elsewhere, so the mesh gets denser
     near the hull vertices (the paper's L_i > γ L_min). target = 0 refines every face: F·4^levels.
+    With ``flip``, each round ends with edge flips inside flat regions (within FLIP_ON_TOL of
+    coplanar, so no vertex, point or surface moves) that undo the thin triangles repeated
+    1→2 splits leave: refinement does not lower the smallest angle of a flat region's
+    triangulation below what its splits must.
     """
     hull_mask = is_hull.copy()
     for _ in range(levels):
@@ -228,6 +580,9 @@ def refine_hull(
         if not marked.any():
             break
         nv = len(verts)
-        verts, faces, _ = split_marked(verts, faces, marked, edges, face_edge)
+        verts, faces, parent = split_marked(verts, faces, marked, edges, face_edge)
         hull_mask = np.concatenate([hull_mask, np.zeros(len(verts) - nv, dtype=bool)])
+        green = np.bincount(parent)[parent] == 2  # halves of a 1→2 split
+        if flip and green.any():  # they halve an angle: flip within flat regions (nothing moves)
+            faces, _ = improve_flat_triangulation(verts, faces, active=green)
     return verts, faces

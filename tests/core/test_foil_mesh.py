@@ -27,7 +27,7 @@ def test_hull_is_outward_and_on_cloud_points():
     assert not flat
     assert is_closed_manifold(faces) and is_consistently_oriented(faces)
     assert volume(x, faces) > 0
-    assert np.array_equal(x, q[pid])
+    assert np.array_equal(x[pid >= 0], q[pid[pid >= 0]])
 
 
 @pytest.mark.parametrize("levels", [0, 1, 2, 3])
@@ -83,3 +83,71 @@ def test_start_fixes_hull_vertices_and_lifts_the_rest():
     from scipy.spatial import ConvexHull
 
     assert volume(st.to_cloud(), st.faces) > ConvexHull(p).volume
+
+
+# --------------------------------------------------------------------------- slivers (issue #4)
+
+
+def _corner_min_deg(x, f):
+    from ffmg_addon.geometry import corner_angles
+
+    return float(np.degrees(corner_angles(x, f)).min())
+
+
+# A square pyramid, apex down, with a fifth point on the rim edge 0-1 of its top: a Qhull-style
+# triangulation keeps the cap (0, 4, 1) along that edge.
+PYRAMID_FACES = np.array([[0, 4, 1], [0, 1, 2], [0, 2, 3], [0, 5, 4], [4, 5, 1], [1, 5, 2], [2, 5, 3], [3, 5, 0]])
+
+
+def _pyramid(rim):
+    return np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], rim, [1, 1, -1.0]])
+
+
+def test_zero_area_cap_is_flipped_away():
+    x, faces = _pyramid([1, 0, 0]), PYRAMID_FACES
+    assert is_closed_manifold(faces) and is_consistently_oriented(faces) and volume(x, faces) > 0
+    assert _corner_min_deg(x, faces) == 0.0
+    f2, n = fm.improve_flat_triangulation(x, faces)
+    assert n >= 1
+    assert is_closed_manifold(f2) and is_consistently_oriented(f2)
+    assert volume(x, f2) == pytest.approx(volume(x, faces))
+    assert _corner_min_deg(x, f2) > 10
+
+
+def test_nearly_collinear_cap_flip_keeps_points_inside_or_refuses():
+    from ffmg_addon.geometry import enclosed
+
+    # the rim point sits 1e-9 out of the front face and 1e-9 under the top: flipping the cap
+    # away removes a tetrahedron 1e-9 thick under the top
+    x, faces = _pyramid([1, -1e-9, -1e-9]), PYRAMID_FACES
+    assert volume(x, faces) > 0
+    free, n = fm.improve_flat_triangulation(x, faces, points=x)
+    assert n >= 1 and _corner_min_deg(x, free) > 10
+    assert enclosed(x, free, x, on_surface_tol=1e-12).all()
+    # a cloud point inside that tetrahedron, ~1e-9 off the new faces: the flip is refused ...
+    pt = 0.45 * x[0] + 0.45 * x[1] + 0.08 * x[4] + 0.02 * x[2]
+    cloud = np.concatenate([x, pt[None]])
+    assert enclosed(x, faces, pt[None], on_surface_tol=1e-12).all()
+    assert not enclosed(x, free, pt[None], on_surface_tol=1e-12).any()  # what the flip would do
+    kept, _ = fm.improve_flat_triangulation(x, faces, points=cloud)
+    assert enclosed(x, kept, cloud, on_surface_tol=1e-12).all()
+    assert _corner_min_deg(x, kept) < 1e-3  # the cap is still there
+    # ... and the cap gets a tent instead: a vertex off its long edge, only adding volume
+    x3, f3 = fm._tent_all(x, kept)
+    assert len(x3) == len(x) + 1
+    assert is_closed_manifold(f3) and is_consistently_oriented(f3)
+    assert volume(x3, f3) >= volume(x, kept)
+    assert enclosed(x3, f3, cloud, on_surface_tol=1e-12).all()
+    assert _corner_min_deg(x3, f3) > 1.0
+
+
+def test_refinement_flips_never_lower_the_smallest_angle():
+    for seed in range(4):
+        q = fm.unique_points(np.random.default_rng(seed).uniform(-1, 1, size=(60, 3)))
+        x, faces, pid, _ = fm.initial_hull(q, 0.04)
+        a0, f0 = fm.refine_hull(x, faces, 4, 0.1, 3.0, pid >= 0, flip=False)
+        a1, f1 = fm.refine_hull(x, faces, 4, 0.1, 3.0, pid >= 0, flip=True)
+        assert np.array_equal(a1[: len(x)], x)  # hull vertices stay; midpoints lie on the hull
+        assert is_closed_manifold(f1) and is_consistently_oriented(f1)
+        assert volume(a1, f1) == pytest.approx(volume(x, faces))
+        assert _corner_min_deg(a1, f1) >= _corner_min_deg(a0, f0)
