@@ -28,10 +28,7 @@ def _mirror():
 
 
 def _activate(obj):
-    for o in bpy.context.selected_objects:
-        o.select_set(False)
-    obj.select_set(True)
-    bpy.context.view_layer.objects.active = obj
+    bpy.context.view_layer.objects.active = obj  # cast_rays traces the active object
 
 
 def _counts(extension, scene, mirror, box=None):
