@@ -94,7 +94,7 @@ def operator_bench(a, report):
             f"cast_rays_operator_{tracer.lower()}",
             t,
             extra=f"(trace {cloud['ffmg_trace_seconds']:.3f} s, "
-            f"grid {cloud['ffmg_grid_seconds']:.3f} s; traces every reflected ray again for re-bounces)",
+            f"grid {cloud['ffmg_grid_seconds']:.3f} s; re-traces only reflected rays the hull bound cannot clear)",
         )
 
 

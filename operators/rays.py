@@ -23,6 +23,7 @@ from ..ffmg_addon.optics.analytic import validation_summary
 from ..ffmg_addon.optics.cast import cast_records, check_params, local_frame, trace_mesh_world, trace_surface_world
 from ..ffmg_addon.optics.errors import OpticsError
 from ..ffmg_addon.optics.mesh_trace import MeshTracer, interpolated_normals
+from ..ffmg_addon.optics.rebounce import MirrorBound
 from ..ffmg_addon.optics.records import save_csv, save_npz
 from ..ffmg_addon.optics.trace import similarity_scale, transform_points
 from ..panels.settings import ray_params
@@ -169,7 +170,10 @@ def trace_object(context, obj, params, extra_sources=()):
         intersector, path = tracer.intersector(), "mesh (numpy)"
     else:
         intersector, path = BVHIntersector(geo), "mesh (BVHTree)"
-    return trace_mesh_world(intersector, geo.local_vertices, geo.matrix, params, extra_sources), None, path
+    # Reflected rays that provably cannot meet the mirror again are not traced again.
+    bound = MirrorBound.build(geo.vertices, geo.faces)
+    records = trace_mesh_world(intersector, geo.local_vertices, geo.matrix, params, extra_sources, bound)
+    return records, None, path
 
 
 # -- writing Blender data ---------------------------------------------------------------

@@ -17,6 +17,7 @@ from .errors import OpticsError
 from .grid import DensityGrid, FocalBody, convergence_bounds, density_grid, focal_body, make_grid
 from .mesh_trace import MeshTracer
 from .params import RayParams
+from .rebounce import MirrorBound
 from .records import RayRecords
 from .sources import aperture_for_points, aperture_for_surface, default_sources, make_rays
 from .trace import (
@@ -86,11 +87,15 @@ def cast_surface(surface, matrix=None, params: RayParams | None = None, extra_so
     return _finish(rec, params, box, {"path": "analytic"}, t0)
 
 
-def trace_mesh_world(intersector, local_points, matrix=None, params: RayParams | None = None, extra_sources=()):
+def trace_mesh_world(
+    intersector, local_points, matrix=None, params: RayParams | None = None, extra_sources=(), bound=None
+):
     """Trace a world-space mesh through ``intersector``; the beam runs along the mirror's local −Z.
 
     ``local_points`` are the mirror's vertices in its local frame (they define the beam's
-    footprint); ``matrix`` maps local to world. Returns world-space RayRecords.
+    footprint); ``matrix`` maps local to world. ``bound`` (rebounce.MirrorBound of the
+    world-space mesh, or None) spares re-tracing reflected rays that cannot come back.
+    Returns world-space RayRecords.
     """
     params = params or RayParams()
     check_params(params, extra_sources)
@@ -103,7 +108,7 @@ def trace_mesh_world(intersector, local_points, matrix=None, params: RayParams |
     )
     origins = transform_points(m, rays.origins)
     dirs = transform_directions(m, rays.directions)
-    res = trace(intersector, origins, dirs, params.max_bounces)
+    res = trace(intersector, origins, dirs, params.max_bounces, cannot_return=bound)
     return RayRecords.from_trace(origins, rays.source, res)
 
 
@@ -149,7 +154,8 @@ def cast_mesh(
     inv = local_frame(matrix)
     t0 = time.perf_counter()
     tracer = MeshTracer(v, faces, vertex_normals, segment, smooth, max_memory_mb=params.max_memory_mb)
-    rec = trace_mesh_world(tracer.intersector(), transform_points(inv, v), matrix, params, extra_sources)
+    bound = MirrorBound.build(v, tracer.faces)
+    rec = trace_mesh_world(tracer.intersector(), transform_points(inv, v), matrix, params, extra_sources, bound)
     return _finish(rec, params, box, {"path": "mesh"}, t0)
 
 

@@ -103,11 +103,12 @@ class TraceResult:
         return self.path[:, 0]
 
 
-def trace(intersector, origins, dirs, max_bounces: int = 4) -> TraceResult:
+def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) -> TraceResult:
     """Trace rays with ``intersector(o, d, on_surface, last) → (t, hit, normal, segment, face)``.
 
     ``last`` is the face each re-bouncing ray left (−1 for incoming rays), so a mesh
-    intersector can skip it; analytic ones ignore it.
+    intersector can skip it; analytic ones ignore it. ``cannot_return(p, d)``, if given,
+    marks reflected rays proven never to meet the mirror again: they are not traced again.
     """
     if max_bounces < 1:
         raise OpticsError(f"max_bounces must be at least 1, got {max_bounces}")
@@ -128,7 +129,16 @@ def trace(intersector, origins, dirs, max_bounces: int = 4) -> TraceResult:
     for b in range(max_bounces + 1):
         if len(active) == 0:
             break
-        t, hit, nrm, seg, face = intersector(cur_o, cur_d, on_surface, last)
+        if b > 0 and cannot_return is not None:
+            test = np.flatnonzero(~cannot_return(cur_o, cur_d))
+            t = np.full(len(active), np.inf)
+            hit, nrm = cur_o.copy(), np.full((len(active), 3), np.nan)
+            seg, face = np.full(len(active), -1, dtype=np.int64), np.full(len(active), -1, dtype=np.int64)
+            if len(test):
+                res = intersector(cur_o[test], cur_d[test], on_surface[test], last[test])
+                t[test], hit[test], nrm[test], seg[test], face[test] = res
+        else:
+            t, hit, nrm, seg, face = intersector(cur_o, cur_d, on_surface, last)
         got = np.isfinite(t)
         if b == max_bounces:
             truncated[active[got]] = True

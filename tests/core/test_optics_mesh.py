@@ -7,6 +7,7 @@ curvature within a triangle, so their reflections are much closer to exact.
 """
 
 import numpy as np
+import pytest
 
 from ffmg_addon.mirrors import MirrorSurface, mirror_mesh
 from ffmg_addon.optics.mesh_trace import MeshTracer, face_normals, interpolated_normals, trace_mesh
@@ -99,3 +100,57 @@ def test_segment_ids_reach_the_records_and_second_bounces_on_a_mesh():
     # Second hit of the 45° ray at polar angle 3θ − π (see test_optics_trace).
     phi = 3 * theta[1] - np.pi
     np.testing.assert_allclose(r.path[1, 1], [np.sin(phi), 0, 1 - np.cos(phi)], atol=2e-3)
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        MirrorSurface("SPHERICAL", 2.0, 1.0),
+        MirrorSurface("SPHERICAL", 1.0, 1.9),  # deep: many rays bounce again
+        MirrorSurface("PARABOLIC", 0.5, 3.0),
+    ],
+)
+@pytest.mark.parametrize("float32", [False, True])
+def test_rebounce_bound_changes_no_trace(surface, float32):
+    """Skipping reflected rays that MirrorBound proves cannot return leaves every record as it was."""
+    from ffmg_addon.optics.rebounce import MirrorBound
+    from ffmg_addon.optics.trace import trace
+
+    v, f, vn = mirror_mesh(surface, 24)
+    if float32:  # as Blender stores vertices
+        v = v.astype(np.float32).astype(float)
+    bound = MirrorBound.build(v, f)
+    assert bound is not None  # a bowl lies on its hull, with the rim's plane free
+    rays = make_rays(aperture_for_surface(surface), [Source(4000), Source(2000, 10.0, 40.0)], "RANDOM", 2)
+    tracer = MeshTracer(v, f, vn)
+    a = trace(tracer.intersector(), rays.origins, rays.directions, 4, cannot_return=bound)
+    b = trace(tracer.intersector(), rays.origins, rays.directions, 4)
+    for field in ("valid", "bounces", "truncated", "segment", "path", "direction"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    if surface.radius_of_curvature == 2.0:
+        from ffmg_addon.optics.trace import reflect
+
+        v_ = a.valid & (rays.source == 0)
+        out = reflect(rays.directions[v_], a.first_normal[v_])
+        assert bound(a.first_hit[v_], out).all()  # a shallow bowl: every on-axis ray is spared
+
+
+def test_rebounce_bound_refuses_meshes_off_their_hull():
+    from ffmg_addon.optics.rebounce import MirrorBound
+
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    v, f, _ = mirror_mesh(s, 12)
+    wavy = v.copy()
+    wavy[:, 2] += 0.01 * np.sin(20 * wavy[:, 0])
+    assert MirrorBound.build(wavy, f) is None
+    vt, ft, _ = mirror_mesh(s, 12, thickness=0.05)  # a solid: its concave front is inside its hull
+    assert MirrorBound.build(vt, ft) is None
+    flat = v.copy()
+    flat[:, 2] = 0.0
+    assert MirrorBound.build(flat, f) is None
+    # A closed convex solid has no free face: nothing can be spared.
+    t = np.linspace(0, 2 * np.pi, 9)[:-1]
+    ring = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
+    pts = np.concatenate([ring, [[0, 0, 1.0], [0, 0, -1.0]]])
+    faces = [[i, (i + 1) % 8, 8] for i in range(8)] + [[(i + 1) % 8, i, 9] for i in range(8)]
+    assert MirrorBound.build(pts, np.array(faces)) is None
