@@ -8,7 +8,12 @@ from .common import FFMGPanel, draw_operator, draw_props, split_layout
 
 # The groups follow the paper's Results section ("Simulation Setup").
 PARAMETER_GROUPS = (
-    ("Mesh", "FFMG_PT_foil_mesh", ("subdivision_level",)),
+    (
+        "Mesh",
+        "FFMG_PT_foil_mesh",
+        ("subdivision_level", "target_edge_length", "refinement_factor", "refine_contact", "refine_max_factor"),
+    ),
+    ("Guard", "FFMG_PT_foil_guard", ("guard", "test_vertex_count")),
     (
         "Pressure",
         "FFMG_PT_foil_pressure",

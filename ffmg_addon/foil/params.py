@@ -16,6 +16,22 @@ PRESSURE_MODES = (
     ("LOCAL_COM", "Local centre of mass", "Pressure pulls each vertex toward the centre of its nearby cloud points"),
 )
 
+GUARDS = (
+    (
+        "STAR",
+        "Star-shaped (fast)",
+        "Keep the foil star-shaped from the cloud's centre of mass: every promise is checked "
+        "exactly in O(faces + points) per iteration. Follows every concavity visible from the "
+        "centre, not cavities hidden from it",
+    ),
+    (
+        "GENERAL",
+        "General (slow)",
+        "Clearance budgets and face-pair lists: the foil may go anywhere, into hidden cavities "
+        "too, at many times the cost per iteration",
+    ),
+)
+
 
 @dataclass
 class FoilParams:
@@ -89,6 +105,12 @@ class FoilParams:
         "GLOBAL_COM",
         "How pressure directions are computed. Paper: global centre of mass",
         items=PRESSURE_MODES,
+    )
+    guard: str = param(
+        "STAR",
+        "How the foil's promises (every point enclosed, closed, no self-intersection) are kept "
+        "at every iteration. Not in the paper, whose method does not keep them by itself",
+        items=GUARDS,
     )
     pressure_increment: float = param(
         0.03,

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..params import validate
-from . import collision, forces, mesh
+from . import collision, forces, mesh, star
 from .mesh import FoilError
 from .params import FoilParams
 
@@ -143,6 +143,8 @@ class _Work:
         self.pair_radius = self.choose_pair_radius(state, params)
         self.local_centres = None
         self.local_age = 0
+        self.star = None  # a star.StarGuard when the star guard runs
+        self.snap_pending = None  # star guard: vertices with a cloud point in snapping reach
         self.topology(state)
 
     def topology(self, state: FoilState):
@@ -182,6 +184,10 @@ class _Work:
         self.degree = np.asarray(self.A.sum(axis=1)).ravel()
         self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
         self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
+        # edges around each vertex (CSR), for per-vertex reductions over edges
+        ends = self.edges.ravel()
+        self.ve = np.argsort(ends, kind="stable") // 2
+        self.ve_ptr = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=nv))])
         # cloud point spacing (nearest-neighbour distance of each point), for refinement
         if not hasattr(self, "spacing"):
             dd, _ = self.tree.query(self.q, k=2)
@@ -251,10 +257,9 @@ def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra:
     vol = float(np.einsum("ij,ij->", a, cr) / 6.0)
     area = float(0.5 * np.sqrt(np.einsum("ij,ij->i", cr, cr)).sum())
     e = work.edges
-    length = np.sqrt(((y[e[:, 1]] - y[e[:, 0]]) ** 2).sum(axis=1))
-    nn = np.full(len(y), np.inf)
-    np.minimum.at(nn, e[:, 0], length)
-    np.minimum.at(nn, e[:, 1], length)
+    de = y[e[:, 1]] - y[e[:, 0]]
+    length = np.sqrt(np.einsum("ij,ij->i", de, de))
+    nn = np.minimum.reduceat(length[work.ve], work.ve_ptr[:-1])  # every vertex has edges
     s = {
         "volume": vol,
         "area": area,
@@ -286,10 +291,11 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
     )
     pid = np.concatenate([pid, np.full(len(x) - nh, -1, dtype=np.int64)])
     fixed = pid >= 0
-    # Lift the free vertices off the hull by a hair, radially from an interior point: the hull
-    # stays star-shaped (so embedded) and encloses more, and points lying on hull facets (grids,
-    # coplanar clouds) get a positive clearance instead of blocking their faces forever.
-    centre_in = x[:nh].mean(axis=0)
+    # Lift the free vertices off the hull by a hair, radially from the cloud's centre of mass:
+    # the hull stays star-shaped from it (a radial scaling keeps every face's orientation seen
+    # from there, which the star guard needs) and encloses more, and points lying on hull facets
+    # (grids, coplanar clouds) get a positive clearance instead of blocking their faces forever.
+    centre_in = q.mean(axis=0)
     r = x - centre_in
     rn = np.linalg.norm(r, axis=1)
     push = 0.25 * params.snapping_tolerance
@@ -322,7 +328,8 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
 
 def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
     cache = state._cache
-    if isinstance(cache, _Work) and cache.points_ref is points and len(cache.edges) == len(state.rest):
+    same_guard = isinstance(cache, _Work) and (cache.star is not None) == (params.guard == "STAR")
+    if same_guard and cache.points_ref is points and len(cache.edges) == len(state.rest):
         cache.cap = BUDGET_CAP_STEPS * params.m_tol
         cache.pair_radius = min(cache.pair_radius, PAIR_RADIUS_STEPS * params.m_tol)  # never grows
         return cache
@@ -331,8 +338,26 @@ def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
         raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
     work = _Work(state, q, params)
     work.points_ref = points
+    if params.guard == "STAR":
+        _start_star(state, work)
     state._cache = work
     return work
+
+
+def _start_star(state: FoilState, work: _Work) -> None:
+    """Set up the star guard around the cloud's centre of mass, or fall back to the general guard
+    (with a warning) if the foil is not star-shaped from it with float32-safe margins."""
+    noise = star.float32_noise(state.centre, state.half)
+    try:
+        guard = star.StarGuard(
+            state.vertices, state.faces, work.face_edge, work.com, work.q, work.claimed.copy(), noise
+        )
+    except (RuntimeError, ValueError):
+        guard = None
+    if guard is None or not guard.valid_start():
+        _warn(state, "The foil is not star-shaped from the cloud's centre of mass: the general (slower) guard runs")
+        return
+    work.star = guard
 
 
 def initial_stats(state: FoilState, points, params: FoilParams | None = None) -> dict:
@@ -387,7 +412,9 @@ def _warn(state: FoilState, msg: str):
         state.warnings.append(msg)
 
 
-def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
+def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
+    """Steps 3 and 4 without the guards: the move the forces and smoothing ask for, capped at
+    ``cap`` per vertex. Returns (d, |d|, extras for the history)."""
     x = state.vertices
     f = state.faces
     nv = len(x)
@@ -440,12 +467,42 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         for _ in range(params.smoothing_iterations):
             y = forces.laplacian_step(y, work.A, work.degree, params.smoothing_tol, free)
         d = y - x
-    # ---- per-iteration cap m_tol (and 0.45 L, so a face's pair account always has room)
-    cap = min(params.m_tol, 0.45 * work.pair_radius)
+    # ---- per-iteration cap
     s = np.sqrt(np.einsum("ij,ij->i", d, d))
     over = s > cap
     d[over] *= (cap / s[over])[:, None]
     s = np.minimum(s, cap)
+    tv = state.test_vertices
+    extra = {
+        "test_pressure": f_pr[tv].copy(),
+        "test_elastic": f_el[tv].copy(),
+        "test_total": (f_pr + f_el)[tv].copy(),
+        "dt": dt,
+        "omega_max": omega_max,
+    }
+    return d, s, extra
+
+
+def _finish_iteration(state: FoilState, work: _Work, params: FoilParams, d, max_disp: float, extra: dict) -> dict:
+    """Convergence test and the iteration's history entry."""
+    if state.ramp >= 1.0 and max_disp < params.deformation_tolerance:
+        state.converged = True
+    extra["test_displacement"] = (d[state.test_vertices] * state.half).copy()
+    return _stats(state, work, state.to_cloud(), max_disp, extra)
+
+
+def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
+    if work.star is not None:
+        return _iterate_star(state, work, params)
+    x = state.vertices
+    f = state.faces
+    nv = len(x)
+    free = ~state.fixed
+    k = state.iteration + 1
+    # per-iteration cap m_tol (and 0.45 L, so a face's pair account always has room)
+    cap = min(params.m_tol, 0.45 * work.pair_radius)
+    d, s, extra = _propose(state, work, params, cap)
+    unit_old = forces.face_geometry(x, f)[2]
 
     # ---- guard 1 (points): clamp each vertex to the point budgets of its faces
     work.age += 1
@@ -516,18 +573,114 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     state.iteration = k
     if params.refine_contact and k % REFINE_EVERY == 0:
         _refine_contact(state, work, params)
-    if state.ramp >= 1.0 and max_disp < params.deformation_tolerance:
-        state.converged = True
-    tv = state.test_vertices
-    extra = {
-        "test_pressure": f_pr[tv].copy(),
-        "test_elastic": f_el[tv].copy(),
-        "test_total": (f_pr + f_el)[tv].copy(),
-        "test_displacement": (d[tv] * state.half).copy(),
-        "dt": dt,
-        "omega_max": omega_max,
-    }
-    return _stats(state, work, state.to_cloud(), max_disp, extra)
+    return _finish_iteration(state, work, params, d, max_disp, extra)
+
+
+def _iterate_star(state: FoilState, work: _Work, params: FoilParams) -> dict:
+    """One iteration under the star guard (see star.py): propose, keep each vertex short of c,
+    shrink the offending vertices until every check holds, then snap."""
+    x = state.vertices
+    guard = work.star
+    d, s, extra = _propose(state, work, params, params.m_tol)
+    _clamp(d, s, guard.step_limit(work.vf_ptr, work.vf))
+    d = _star_move(state, work, d, halve=True)
+    disp = np.sqrt(np.einsum("ij,ij->i", d, d))
+    snap_disp = _snap_star(state, work, params, disp > 0) if params.apply_snapping else np.zeros(len(x))
+    state.iteration += 1
+    max_disp = float(np.maximum(disp, snap_disp).max()) if len(x) else 0.0
+    return _finish_iteration(state, work, params, d, max_disp, extra)
+
+
+def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.ndarray:
+    """Apply the largest part of the move d the star guard accepts: vertices of faces that fail
+    a check are halved (``halve``) or held, until none fails. Only the faces around vertices
+    that changed are checked again. Returns the move made."""
+    guard = work.star
+    x = state.vertices
+    f = state.faces
+    moving = np.flatnonzero(d.any(axis=1))
+    if len(moving) == 0:
+        return d
+    rows = np.unique(work.vf[_incident_slots(work, moving)])
+    guard.start_trial(rows)
+    for rnd in range(star.ROUNDS):
+        bad, ok = guard.check(x + d, rows)
+        if ok and not bad.any():
+            x += d
+            return d
+        if not ok or rnd == star.ROUNDS - 1:
+            break
+        moving = np.unique(f[bad].ravel())
+        moving = moving[d[moving].any(axis=1)]
+        if len(moving) == 0:
+            break
+        d[moving] *= 0.5 if (halve and rnd < star.HALVINGS) else 0.0
+        rows = np.unique(work.vf[_incident_slots(work, moving)])
+    guard.reject(x)
+    d[:] = 0.0
+    return d
+
+
+def _snap_star(state: FoilState, work: _Work, params: FoilParams, moved: np.ndarray) -> np.ndarray:
+    """Step 4's adaptive snapping under the star guard: free vertices jump onto the nearest
+    unclaimed cloud point within the snapping tolerance and become fixed; a snap that would
+    break a check is dropped. Only vertices that moved, or that had a point in reach last time,
+    are looked at (for the others nothing changed but claims). Returns the snap distance per
+    vertex."""
+    x = state.vertices
+    nv, n = len(x), len(work.q)
+    out = np.zeros(nv)
+    pending = getattr(work, "snap_pending", None)
+    if pending is None or len(pending) != nv:
+        pending = np.ones(nv, dtype=bool)
+    cand = np.flatnonzero(~state.fixed & (moved | pending))
+    pending = np.zeros(nv, dtype=bool)
+    work.snap_pending = pending
+    if len(cand) == 0:
+        return out
+    limit = work.star.step_limit(work.vf_ptr, work.vf)
+    for _ in range(params.max_nn_snapping_iterations):
+        if len(cand) == 0:
+            break
+        kq = min(4, n)
+        dq, jq = work.tree.query(x[cand], k=kq, distance_upper_bound=params.snapping_tolerance)
+        dq, jq = dq.reshape(len(cand), kq), jq.reshape(len(cand), kq)
+        ok = jq < n
+        ok[ok] &= ~work.claimed[jq[ok]]
+        has = ok.any(axis=1)
+        col = np.argmax(ok, axis=1)
+        r = np.flatnonzero(has)
+        v, pt, dist = cand[r], jq[r, col[r]], dq[r, col[r]]
+        pending[v] = True  # a point in reach: look again next iteration unless snapped now
+        short = dist < limit[v]
+        v, pt, dist = v[short], pt[short], dist[short]
+        if len(v) == 0:
+            break
+        order = np.lexsort((dist, pt))  # one vertex per point: the closest
+        v, pt, dist = v[order], pt[order], dist[order]
+        first = np.concatenate([[True], pt[1:] != pt[:-1]])
+        v, pt, dist = v[first], pt[first], dist[first]
+        d = np.zeros_like(x)
+        d[v] = work.q[pt] - x[v]
+        guard = work.star
+        guard.targets = np.full(n, -1, dtype=np.int64)
+        guard.targets[pt] = v
+        moved = _star_move(state, work, d, halve=False)
+        guard.targets = None
+        done = moved[v].any(axis=1)
+        v, pt, dist = v[done], pt[done], dist[done]
+        if len(v) == 0:
+            break
+        guard.ignore[pt] = True  # from now on the point sits on its (fixed) vertex
+        pending[v] = False
+        state.fixed[v] = True
+        state.point_id[v] = pt
+        work.claimed[pt] = True
+        out[v] = dist
+        work.mobility_dirty = True
+        cand = np.setdiff1d(cand[has], v)  # the rest may find another point next round
+        limit = guard.step_limit(work.vf_ptr, work.vf)
+    return out
 
 
 def _refine_contact(state: FoilState, work: _Work, params: FoilParams, exclude=None, depth: int = 0) -> int:

@@ -10,6 +10,7 @@ scene.ffmg.pr_in = 0.5
 scene.ffmg.pr_out = 1.0
 scene.ffmg.pressure_scaling_factor = 10.0
 scene.ffmg.pressure_mode = 'GLOBAL_COM'
+scene.ffmg.guard = 'STAR'
 scene.ffmg.pressure_increment = 0.03
 scene.ffmg.snapping_tolerance = 0.02
 scene.ffmg.max_nn_snapping_iterations = 5
