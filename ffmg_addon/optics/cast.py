@@ -23,6 +23,7 @@ from .sources import aperture_for_points, aperture_for_surface, default_sources,
 from .trace import (
     exact_similarity,
     result_to_world,
+    similarity_scale,
     trace,
     trace_surface,
     transform_directions,
@@ -30,7 +31,22 @@ from .trace import (
 )
 from .traversal import check_memory
 
-BYTES_PER_RAY = 8 * 3 * 12  # origins, directions, hits, normals, path (4 bounces) and temporaries
+# Rays are traced, and binned, CHUNK_RAYS at a time, so what stays per ray is its record:
+# origin, hit, direction (3 × 24 B), valid, source, segment, bounces (1 + 4 + 4 + 8 B), its
+# hit points (24 B each; one per bounce seen, widened only when a ray bounces again, after
+# a fresh check) and 8 B for the grid's bounds; generating the beam briefly needs ~160 B.
+# Each chunk's working arrays (tracing, binning) take WORK_BYTES_PER_RAY per chunk ray.
+BYTES_PER_RAY = 160
+RECORD_BYTES_PER_RAY = 24 * 3 + 1 + 4 + 4 + 8 + 8
+PATH_BYTES_PER_HIT = 24
+CHUNK_RAYS = 1 << 18
+WORK_BYTES_PER_RAY = 1536
+
+
+def tracing_bytes(total: int, path_width: int = 1) -> float:
+    """Memory to trace and bin ``total`` rays whose records hold ``path_width`` hits each."""
+    per_ray = max(BYTES_PER_RAY, RECORD_BYTES_PER_RAY + PATH_BYTES_PER_HIT * path_width)
+    return float(total) * per_ray + min(total, CHUNK_RAYS) * float(WORK_BYTES_PER_RAY)
 
 
 @dataclass
@@ -49,8 +65,53 @@ def check_params(params: RayParams, extra_sources=()) -> int:
     if problems:
         raise OpticsError("; ".join(problems))
     total = int(params.ray_count) + sum(int(s.ray_count) for s in extra_sources)
-    check_memory(total * (BYTES_PER_RAY + 24.0 * params.max_bounces), f"Tracing {total:,} rays", params.max_memory_mb)
+    check_memory(tracing_bytes(total), f"Tracing {total:,} rays", params.max_memory_mb)
     return total
+
+
+def trace_in_chunks(origins, directions, source, trace_chunk, max_memory_mb: float, chunk: int = CHUNK_RAYS):
+    """RayRecords of all rays, traced ``chunk`` at a time by ``trace_chunk(o, d) → (TraceResult, o)``.
+
+    ``trace_chunk`` may map to world space and returns the origins to record. The records
+    reuse ``origins`` and ``directions`` (overwritten in place). Their ``path`` is as wide
+    as the most bounces seen; widening it is checked against ``max_memory_mb`` first.
+    """
+    n = len(origins)
+    hit = np.full((n, 3), np.nan)
+    valid = np.zeros(n, dtype=bool)
+    segment = np.full(n, -1, dtype=np.int32)
+    bounces = np.zeros(n, dtype=np.int64)
+    path = np.full((n, 1, 3), np.nan)
+    for start in range(0, n, chunk):
+        sl = slice(start, min(start + chunk, n))
+        res, o_rec = trace_chunk(origins[sl], directions[sl])
+        width = res.path.shape[1]
+        seen = int(res.bounces.max()) if len(res.bounces) else 0
+        if seen > path.shape[1]:
+            grown = min(width, seen)
+            check_memory(
+                tracing_bytes(n, grown),
+                f"Recording {grown} bounces of {n:,} rays",
+                max_memory_mb,
+            )
+            wider = np.full((n, grown, 3), np.nan)
+            wider[:, : path.shape[1]] = path
+            path = wider
+        w = min(width, path.shape[1])
+        path[sl, :w] = res.path[:, :w]
+        hit[sl], valid[sl], segment[sl], bounces[sl] = res.hit, res.valid, res.segment, res.bounces
+        origins[sl] = o_rec
+        directions[sl] = res.direction
+    return RayRecords(
+        origin=origins,
+        hit=hit,
+        direction=directions,
+        valid=valid,
+        source=np.asarray(source, dtype=np.int32),
+        segment=segment,
+        bounces=bounces,
+        path=path,
+    )
 
 
 def _finish(records, params, box, stats, t0):
@@ -106,10 +167,12 @@ def trace_mesh_world(
         params.sampling,
         params.seed,
     )
-    origins = transform_points(m, rays.origins)
-    dirs = transform_directions(m, rays.directions)
-    res = trace(intersector, origins, dirs, params.max_bounces, cannot_return=bound)
-    return RayRecords.from_trace(origins, rays.source, res)
+
+    def chunk(o, d):
+        o, d = transform_points(m, o), transform_directions(m, d)
+        return trace(intersector, o, d, params.max_bounces, cannot_return=bound), o
+
+    return trace_in_chunks(rays.origins, rays.directions, rays.source, chunk, params.max_memory_mb)
 
 
 def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):
@@ -120,12 +183,17 @@ def trace_surface_world(surface, matrix=None, params: RayParams | None = None, e
     rays = make_rays(
         aperture_for_surface(surface), default_sources(params.ray_count, extra_sources), params.sampling, params.seed
     )
-    res = trace_surface(surface, rays.origins, rays.directions, params.max_bounces)
-    origins = rays.origins
-    if matrix is not None and not np.array_equal(np.asarray(matrix, dtype=float), np.eye(4)):
-        res = result_to_world(res, matrix)  # refuses uneven scale or shear
-        origins = transform_points(exact_similarity(matrix), origins)
-    return RayRecords.from_trace(origins, rays.source, res)
+    world = matrix is not None and not np.array_equal(np.asarray(matrix, dtype=float), np.eye(4))
+    if world and similarity_scale(matrix) is None:
+        raise OpticsError("The mirror's transform scales unevenly or shears: apply its scale first")
+
+    def chunk(o, d):
+        res = trace_surface(surface, o, d, params.max_bounces)
+        if world:
+            return result_to_world(res, matrix), transform_points(exact_similarity(matrix), o)
+        return res, o
+
+    return trace_in_chunks(rays.origins, rays.directions, rays.source, chunk, params.max_memory_mb)
 
 
 def local_frame(matrix):

@@ -28,6 +28,7 @@ from .traversal import GridSpec, check_memory, traverse
 # int32 counts and float64 path lengths, kept; while binning, int64 totals and one dominant-axis
 # group's int64/float64 difference arrays, their bincount histograms and cumulative sums.
 BYTES_PER_CELL = 4 + 8 + 8 * 9
+BOUNDS_CHUNK = 1 << 20  # rays per step of convergence_bounds
 
 
 def grid_memory_bytes(shape) -> float:
@@ -68,33 +69,55 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
     v = np.asarray(records.valid)
     if not v.any():
         raise OpticsError("No ray hit the mirror, so there is no focal region to grid")
-    h, d, src = records.hit[v], records.direction[v], np.asarray(records.source)[v]
-    pts, scales = [], []
-    for s in np.unique(src):
-        m = src == s
-        hs, ds = h[m], d[m]
+    src_all = np.asarray(records.source)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    scales = []
+
+    def grow(p):
+        if len(p):
+            np.minimum(lo, p.min(axis=0), out=lo)
+            np.maximum(hi, p.max(axis=0), out=hi)
+
+    # Chunks of BOUNDS_CHUNK rays keep the working memory bounded; up to that many rays per
+    # source the sums are formed exactly as in one piece.
+    for s in np.unique(src_all[v]):
+        idx = np.flatnonzero(v & (src_all == s))
+        parts = [idx[i : i + BOUNDS_CHUNK] for i in range(0, len(idx), BOUNDS_CHUNK)]
         # Σ (I − d dᵀ) P = Σ (I − d dᵀ) h
-        M = len(hs) * np.eye(3) - ds.T @ ds
-        b = hs.sum(axis=0) - ds.T @ np.einsum("ij,ij->i", ds, hs)
+        M, b, dsum = len(idx) * np.eye(3), np.zeros(3), np.zeros(3)
+        for part in parts:
+            hs, ds = records.hit[part], records.direction[part]
+            M = M - ds.T @ ds
+            b = b + hs.sum(axis=0) - ds.T @ np.einsum("ij,ij->i", ds, hs)
+            dsum = dsum + ds.sum(axis=0)
         try:
             P = np.linalg.solve(M, b)
         except np.linalg.LinAlgError:
-            P = hs.mean(axis=0)
-        w0 = hs - P
-        t = np.maximum(0.0, -np.einsum("ij,ij->i", w0, ds))
-        pts.append(hs + t[:, None] * ds)
-        a = ds.mean(axis=0)
-        if np.linalg.norm(a) > 1e-9:
+            P = sum(records.hit[part].sum(axis=0) for part in parts) / len(idx)
+        a = dsum / len(idx)
+        along = np.linalg.norm(a) > 1e-9
+        if along:
             a = a / np.linalg.norm(a)
-            ba, dd, e = ds @ a, np.einsum("ij,ij->i", ds, w0), w0 @ a
-            denom = 1 - ba**2  # sin² of the angle to the line
-            # Rays nearly parallel to the line have no well-defined closest approach to it.
-            steep = denom > max(1e-12, 0.01 * float(denom.max()))
-            tl = (ba[steep] * e[steep] - dd[steep]) / denom[steep]
-            pts.append(hs[steep] + np.maximum(tl, 0.0)[:, None] * ds[steep])
-        scales.append(np.median(np.linalg.norm(w0, axis=1)))
-    pts = np.concatenate(pts)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+        norms, dmax = [], 0.0
+        for part in parts:
+            hs, ds = records.hit[part], records.direction[part]
+            w0 = hs - P
+            t = np.maximum(0.0, -np.einsum("ij,ij->i", w0, ds))
+            grow(hs + t[:, None] * ds)
+            norms.append(np.linalg.norm(w0, axis=1))
+            if along:
+                dmax = max(dmax, float((1 - (ds @ a) ** 2).max()))
+        if along:
+            for part in parts:
+                hs, ds = records.hit[part], records.direction[part]
+                w0 = hs - P
+                ba, dd, e = ds @ a, np.einsum("ij,ij->i", ds, w0), w0 @ a
+                denom = 1 - ba**2  # sin² of the angle to the line
+                # Rays nearly parallel to the line have no well-defined closest approach to it.
+                steep = denom > max(1e-12, 0.01 * dmax)
+                tl = (ba[steep] * e[steep] - dd[steep]) / denom[steep]
+                grow(hs[steep] + np.maximum(tl, 0.0)[:, None] * ds[steep])
+        scales.append(np.median(np.concatenate(norms)))
     centre, half = (lo + hi) / 2, (hi - lo) / 2
     half = np.maximum(half, 0.01 * float(np.median(scales)))
     half = half * (1 + 2 * padding)
@@ -120,10 +143,41 @@ class DensityGrid:
         return self._path_length
 
 
+RAY_CHUNK = 1 << 18  # rays binned per call: working memory stays bounded
+
+
+def _pieces(records, include_incoming: bool):
+    """Masks of the valid rays that are one straight piece (binned directly from the hit
+    along the final direction) and of those with several pieces."""
+    v = np.asarray(records.valid)
+    b = records.bounces if records.bounces is not None else v.astype(int)
+    single = v & (np.asarray(b) == 1) & (not include_incoming)
+    return single, v & ~single
+
+
+def _bin_single(records, grid, idx, counts, plen, chunk=RAY_CHUNK):
+    for s in range(0, len(idx), chunk):
+        sel = idx[s : s + chunk]
+        bin_rays(
+            records.hit[sel],
+            records.direction[sel],
+            0.0,
+            np.inf,
+            grid,
+            with_lengths=plen is not None,
+            out=(counts, plen),
+        )
+
+
 def _path_lengths(records, grid: GridSpec, include_incoming: bool) -> np.ndarray:
     """Summed length of every piece of light inside each cell (no de-duplication needed)."""
-    _, start, dirs, length = records.segments(include_incoming)
-    _, plen = bin_rays(start, dirs, 0.0, length, grid, with_lengths=True)
+    single, multi = _pieces(records, include_incoming)
+    counts = np.zeros(grid.size, dtype=np.int64)
+    plen = np.zeros(grid.size)
+    _bin_single(records, grid, np.flatnonzero(single), counts, plen)
+    if multi.any():
+        _, start, dirs, length = records.segments(include_incoming, rays=multi)
+        bin_rays(start, dirs, 0.0, length, grid, with_lengths=True, out=(counts, plen))
     return plen.reshape(grid.shape)
 
 
@@ -138,27 +192,26 @@ def density_grid(
     """Count each ray once in each cell it passes, and the path length per cell.
 
     Rays of one straight piece (the usual case: one reflection, incoming light not
-    counted) are binned by column runs (runs.bin_rays); rays of several pieces are
-    walked cell by cell (traversal.traverse) and de-duplicated, so a ray whose pieces
-    share a cell still counts once there. ``path_lengths`` True computes the lengths
-    now, False never, None (default) when ``path_length`` is first read.
+    counted) are binned by column runs (runs.bin_rays), RAY_CHUNK at a time; rays of
+    several pieces are walked cell by cell (traversal.traverse) and de-duplicated, so a
+    ray whose pieces share a cell still counts once there. ``path_lengths`` True
+    computes the lengths now, False never, None (default) when ``path_length`` is first read.
     """
     check_memory(grid_memory_bytes(grid.shape), "The density grid", max_memory_mb)
-    ray, start, dirs, length = records.segments(include_incoming)
     ncell = grid.size
     now = path_lengths is True
-    pieces = np.bincount(ray, minlength=len(records.valid))
-    multi = pieces[ray] > 1
-    single = np.flatnonzero(~multi)
-    counts, plen = bin_rays(start[single], dirs[single], 0.0, length[single], grid, with_lengths=now)
-    sel = np.flatnonzero(multi)
-    if len(sel):
+    single, multi = _pieces(records, include_incoming)
+    counts = np.zeros(ncell, dtype=np.int64)
+    plen = np.zeros(ncell) if now else None
+    _bin_single(records, grid, np.flatnonzero(single), counts, plen)
+    if multi.any():
+        ray, start, dirs, length = records.segments(include_incoming, rays=multi)
         pairs = []
-        for r, c, L in traverse(start[sel], dirs[sel], 0.0, length[sel], grid, chunk=chunk):
+        for r, c, L in traverse(start, dirs, 0.0, length, grid, chunk=chunk):
             c = c.astype(np.intp)  # bincount converts to intp anyway: once, not twice
             if now:
                 plen += np.bincount(c, weights=L, minlength=ncell)
-            pairs.append(ray[sel][r].astype(np.int64) * ncell + c)
+            pairs.append(ray[r].astype(np.int64) * ncell + c)
         if pairs:
             u = np.unique(np.concatenate(pairs))
             counts += np.bincount(u % ncell, minlength=ncell)

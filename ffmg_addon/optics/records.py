@@ -47,17 +47,21 @@ class RayRecords:
             path=result.path,
         )
 
-    def segments(self, include_incoming: bool = False):
+    def segments(self, include_incoming: bool = False, rays=None):
         """Straight pieces of the light path: (ray, start, direction, length), length = inf for the last.
 
         The reflected light is the chain hit₁ → hit₂ → … plus a half-line from the last hit
         along ``direction``; with ``include_incoming`` the piece origin → first hit too.
+        ``rays`` (a bool mask) restricts them to those rays.
         """
+        rays_mask = rays
         rays, starts, dirs, lengths = [], [], [], []
-        v = self.valid
+        v = self.valid if rays_mask is None else self.valid & rays_mask
         ids = np.arange(len(v))
         path = self.path if self.path is not None else self.hit[:, None, :]
-        b = self.bounces if self.bounces is not None else v.astype(int)
+        b = self.bounces if self.bounces is not None else self.valid.astype(int)
+        if rays_mask is not None:
+            b = np.where(rays_mask, b, 0)
         if include_incoming:
             p0 = path[v, 0] - self.origin[v]
             L = np.linalg.norm(p0, axis=1)

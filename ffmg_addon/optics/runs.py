@@ -208,19 +208,24 @@ def bin_rays(
     tol: float = 1e-7,
     budget: int = 1 << 17,
     stats: dict | None = None,
+    out=None,
 ):
     """Counts (flat, int64) and path lengths (flat, float64, or None) of rays o + t·d, t ∈ [t0, t1].
 
     Each ray is counted once in each cell it passes (single pieces: the caller
     de-duplicates rays made of several pieces). Same result as summing
     ``traverse(origins, dirs, t0, t1, grid, min_length=min_length)``. ``stats``, if given,
-    receives ``walked``: how many rays were left to that walk.
+    receives ``walked``: how many rays were left to that walk. ``out`` = (counts, lengths)
+    accumulates into those arrays (flat, grid.size) instead of new ones.
     """
     o_all = np.asarray(origins, dtype=float)
     d_all = np.asarray(dirs, dtype=float)
     shape = tuple(int(s) for s in grid.shape)
-    counts = np.zeros(grid.size, dtype=np.int64)
-    plen = np.zeros(grid.size) if with_lengths else None
+    if out is not None:
+        counts, plen = out
+    else:
+        counts = np.zeros(grid.size, dtype=np.int64)
+        plen = np.zeros(grid.size) if with_lengths else None
     n_all = len(o_all)
     if n_all == 0:
         return counts, plen

@@ -44,3 +44,36 @@ def test_extra_sources_and_refusals():
     v = np.array([[0.0, 0, 0], [0, 1, 0], [0, 1, 1]])
     with pytest.raises(OpticsError):
         cast_mesh(v, np.array([[0, 1, 2]]), params=p)
+
+
+def test_tracing_in_chunks_gives_the_same_records():
+    """Chunks of rays, a path widened only when a ray bounces again, and the memory check on widening."""
+    from ffmg_addon.optics import cast
+    from ffmg_addon.optics.records import RayRecords
+    from ffmg_addon.optics.sources import aperture_for_surface, default_sources, make_rays
+    from ffmg_addon.optics.trace import trace_surface
+
+    deep = MirrorSurface("SPHERICAL", 1.0, 1.9)  # many rays bounce two or more times
+    p = RayParams(ray_count=3000, max_bounces=5)
+    rays = make_rays(aperture_for_surface(deep), default_sources(p.ray_count), p.sampling, p.seed)
+    whole = RayRecords.from_trace(rays.origins, rays.source, trace_surface(deep, rays.origins, rays.directions, 5))
+    o, d = rays.origins.copy(), rays.directions.copy()
+    order = np.argsort(-whole.bounces, kind="stable")[::-1]  # single bounces first: the path must widen later
+    o, d = o[order], d[order]
+    rec = cast.trace_in_chunks(o, d, rays.source, lambda a, b: (trace_surface(deep, a, b, 5), a), 1e6, chunk=700)
+    assert rec.path.shape[1] == whole.bounces.max() > 1
+    for field in ("origin", "hit", "direction", "valid", "segment", "bounces"):
+        np.testing.assert_array_equal(getattr(rec, field), getattr(whole, field)[order])
+    np.testing.assert_array_equal(rec.path, whole.path[order][:, : rec.path.shape[1]])
+    # Widening is checked against the memory limit like the first allocation.
+    o, d = rays.origins[order].copy(), rays.directions[order].copy()
+    limit = cast.tracing_bytes(len(o), 1) / 2**20 * 1.0001
+    with pytest.raises(OpticsError, match="MiB"):
+        cast.trace_in_chunks(o, d, rays.source, lambda a, b: (trace_surface(deep, a, b, 5), a), limit, chunk=700)
+
+
+def test_ten_million_rays_fit_the_default_memory_limit():
+    from ffmg_addon.optics.cast import tracing_bytes
+    from ffmg_addon.optics.grid import grid_memory_bytes
+
+    assert tracing_bytes(10**7) + grid_memory_bytes((80, 80, 128)) < RayParams().max_memory_mb * 2**20
