@@ -5,6 +5,8 @@
 Prints one line per measurement (best of --repeat) and, with --json PATH, writes them.
 When the bpy module is importable it also times a bare Python loop of
 mathutils.bvhtree.BVHTree.ray_cast over the same rays and mesh, the yardstick of the issue.
+``--cast-only`` times just the core's cast_surface end to end, with its peak memory (for
+10⁶ and 10⁷ rays).
 """
 
 from __future__ import annotations
@@ -98,28 +100,34 @@ def operator_bench(a, report):
         )
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rays", type=int, default=200_000)
-    ap.add_argument("--resolution", type=int, default=128)
-    ap.add_argument("--mesh-rings", type=int, default=64, help="rings of the tessellated sphere (6·n² triangles)")
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--no-bpy", action="store_true", help="skip the BVHTree loop even if bpy is importable")
-    ap.add_argument("--json", default="")
-    ap.add_argument("--markdown", default="", help="also write the table as Markdown to this file")
-    a = ap.parse_args(argv)
+def cast_only(a, s, report):
+    import resource
 
-    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    from ffmg_addon.optics.cast import cast_surface, tracing_bytes
+    from ffmg_addon.optics.grid import grid_memory_bytes
+    from ffmg_addon.optics.params import RayParams
+
+    p = RayParams(ray_count=a.rays, grid_resolution=a.resolution)
+    runs_ = []
+    for _ in range(a.repeat):
+        t = time.perf_counter()
+        r = cast_surface(s, None, p)
+        runs_.append((time.perf_counter() - t, r.stats["trace_seconds"], r.stats["grid_seconds"]))
+    total, ts, gs = min(runs_)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    est = (tracing_bytes(a.rays) + grid_memory_bytes(r.stats["grid_shape"])) / 2**20
+    shape = "×".join(str(x) for x in r.stats["grid_shape"])
+    report(
+        "cast_surface",
+        total,
+        extra=f"(trace {ts:.2f} s, grid {gs:.2f} s, {shape}; peak RSS {peak:,.0f} MiB, "
+        f"the core's estimate {est:,.0f} MiB + the interpreter)",
+    )
+
+
+def stages(a, s, report, results):
     rays = make_rays(aperture_for_surface(s), [Source(a.rays)], "RANDOM", 0)
     n = len(rays)
-    results = {"rays": n, "resolution": a.resolution, "load_average_start": os.getloadavg()[0]}
-    rows = []
-
-    def report(key, seconds, count=n, extra=""):
-        results[key] = {"seconds": seconds, "rays_per_second": count / seconds}
-        rows.append((key, seconds, count / seconds, extra))
-        print(f"{key:<28} {seconds:8.3f} s  {count / seconds:12,.0f} rays/s  {extra}")
-
     t, res = best(lambda: trace_surface(s, rays.origins, rays.directions), a.repeat)
     report("analytic_trace", t)
     rec = RayRecords.from_trace(rays.origins, rays.source, res)
@@ -173,7 +181,40 @@ def main(argv=None):
             t, _ = best(loop, a.repeat)
             report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
             operator_bench(a, report)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rays", type=int, default=200_000)
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--mesh-rings", type=int, default=64, help="rings of the tessellated sphere (6·n² triangles)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-bpy", action="store_true", help="skip the BVHTree loop even if bpy is importable")
+    ap.add_argument(
+        "--cast-only",
+        action="store_true",
+        help="only the core's cast_surface end to end (chunked trace, bounds, grid, focal body) and its peak memory",
+    )
+    ap.add_argument("--json", default="")
+    ap.add_argument("--markdown", default="", help="also write the table as Markdown to this file")
+    a = ap.parse_args(argv)
+
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    n = a.rays
+    results = {"rays": n, "resolution": a.resolution, "load_average_start": os.getloadavg()[0]}
+    rows = []
+
+    def report(key, seconds, count=n, extra=""):
+        results[key] = {"seconds": seconds, "rays_per_second": count / seconds}
+        rows.append((key, seconds, count / seconds, extra))
+        print(f"{key:<28} {seconds:8.3f} s  {count / seconds:12,.0f} rays/s  {extra}")
+
+    if a.cast_only:
+        cast_only(a, s, report)
+    else:
+        stages(a, s, report, results)
     results["load_average_end"] = os.getloadavg()[0]
+
     print(
         f"load average (1 min): {results['load_average_start']:.2f} at start, {results['load_average_end']:.2f} at end"
         f" on {os.cpu_count()} CPUs"
