@@ -192,11 +192,12 @@ def run_checked(points, params):
     return st, chk
 
 
+@pytest.mark.parametrize("guard", ["STAR", "GENERAL"])
 @pytest.mark.parametrize("name, gen, seed", CASES, ids=[f"{n}-{s}" for n, _, s in CASES])
-def test_guarantees_every_iteration(name, gen, seed):
+def test_guarantees_every_iteration(name, gen, seed, guard):
     rng = np.random.default_rng(1000 + seed)
     pts = gen(rng)
-    params = FoilParams(subdivision_level=1, deformation_max_iterations=40)
+    params = FoilParams(subdivision_level=1, deformation_max_iterations=40, guard=guard)
     st, chk = run_checked(pts, params)
     assert chk.calls == st.iteration + 1
     assert not chk.failures, chk.failures[:5]

@@ -1,0 +1,191 @@
+"""The star guard (ffmg_addon/foil/star.py) against independent geometry.
+
+Its argument: with every face positively oriented seen from the centre c, and the foil never
+touching c, the radial projection is a bijection, so each ray from c meets the foil exactly once
+and a point lies in the cone of exactly one face. These tests check the pieces against
+brute-force ray casting and the geometry package, and that the guard really holds a foil back
+when a move would break a promise.
+"""
+
+import numpy as np
+import pytest
+
+from ffmg_addon.foil import FoilParams, simulate, star, wrap
+from ffmg_addon.geometry import enclosed, self_intersections, volume
+
+
+def icosphere(level=2):
+    """A triangulated unit sphere (the hull of a Fibonacci point set), faces outward."""
+    n = 10 * 4**level + 2
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    t = np.pi * (1 + 5**0.5) * k
+    r = np.sqrt(1 - z**2)
+    return _hull(np.stack([r * np.cos(t), r * np.sin(t), z], axis=1))
+
+
+def _ray_hits(c, directions, tri):
+    """Brute force: for each ray c + t·u (t > 0), the faces it crosses (Möller–Trumbore)."""
+    a, b, e = tri[:, 0], tri[:, 1], tri[:, 2]
+    e1, e2 = b - a, e - a
+    hits = []
+    for u in directions:  # small test meshes only
+        p = np.cross(u, e2)
+        det = np.einsum("ij,ij->i", e1, p)
+        s = c - a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bu = np.einsum("ij,ij->i", s, p) / det
+            q = np.cross(s, e1)
+            bv = q @ u / det
+            t = np.einsum("ij,ij->i", e2, q) / det
+        ok = (np.abs(det) > 1e-14) & (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (t > 0)
+        hits.append(np.flatnonzero(ok))
+    return hits
+
+
+def _lumpy_sphere(rng, level=2):
+    v, f = icosphere(level)
+    v = v * rng.uniform(0.6, 1.4, (len(v), 1))  # radial scaling keeps it star-shaped from 0
+    return v, f
+
+
+def test_face_neighbours_share_the_edge():
+    v, f = icosphere(2)
+    from ffmg_addon.foil.mesh import edge_topology
+
+    _, fe = edge_topology(f, len(v))
+    nbr = star.face_neighbours(fe)
+    for k in range(3):
+        a, b = f[:, k], f[:, (k + 1) % 3]
+        g = f[nbr[:, k]]
+        has_a = (g == a[:, None]).any(axis=1)
+        has_b = (g == b[:, None]).any(axis=1)
+        assert has_a.all() and has_b.all()
+    assert (nbr != np.arange(len(f))[:, None]).all()
+
+
+def test_frame_volume_area_and_orientation():
+    rng = np.random.default_rng(3)
+    v, f = _lumpy_sphere(rng)
+    c = rng.normal(scale=0.05, size=3)
+    fr = star.Frame(v, f, c)
+    assert fr.volume == pytest.approx(volume(v, f), rel=1e-12)
+    a, b, e = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, e - a), axis=1).sum()
+    assert fr.area == pytest.approx(area, rel=1e-12)
+    assert fr.oriented(1e-9).all()
+    # plane distance: the distance from c to each face's plane, computed directly
+    n = np.cross(b - a, e - a)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.allclose(fr.plane_distance, np.einsum("ij,ij->i", a - c, n), atol=1e-12)
+    # flipping one face is seen
+    f2 = f.copy()
+    f2[0] = f2[0, [0, 2, 1]]
+    assert not star.Frame(v, f2, c).oriented(1e-9)[0]
+
+
+def test_points_are_located_in_the_face_the_ray_from_c_crosses():
+    rng = np.random.default_rng(5)
+    v, f = _lumpy_sphere(rng)
+    c = np.zeros(3)
+    from ffmg_addon.foil.mesh import edge_topology
+
+    _, fe = edge_topology(f, len(v))
+    pts = rng.normal(size=(300, 3)) * 0.3
+    guard = star.StarGuard(v, f, fe, c, pts, np.zeros(len(pts), bool), 1e-12)
+    hits = _ray_hits(c, pts / np.linalg.norm(pts, axis=1, keepdims=True), v[f])
+    for k, h in enumerate(hits):
+        assert len(h) >= 1 and guard.pf[k] in h  # several only on a shared edge
+    # slack: positive exactly for the points the mesh encloses (winding number)
+    inside = enclosed(v, f, pts, on_surface_tol=0.0)
+    assert ((guard.slack > 0) == inside).all()
+
+
+def _state_and_work(points, params):
+    st = simulate.start(points, params)
+    work = simulate._work_for(st, points, params)
+    assert work.star is not None
+    return st, work
+
+
+def test_a_move_through_a_point_is_held_back():
+    rng = np.random.default_rng(11)
+    pts = rng.normal(size=(400, 3))
+    params = FoilParams(subdivision_level=2)
+    st, work = _state_and_work(pts, params)
+    x0 = st.vertices.copy()
+    # every free vertex jumps halfway to the centre: points are left outside, faces fold
+    d = np.where(st.fixed[:, None], 0.0, -0.5 * (x0 - work.com))
+    made = simulate._star_move(st, work, d.copy(), halve=True)
+    assert np.abs(made).max() < np.abs(d).max()
+    v = st.to_cloud()
+    assert enclosed(v, st.faces, pts, on_surface_tol=1e-9).all()
+    assert len(self_intersections(v, st.faces)) == 0
+    fr = star.Frame(st.vertices, st.faces, work.com)
+    assert (fr.det > 0).all()
+
+
+def test_a_move_across_the_centre_is_refused():
+    rng = np.random.default_rng(12)
+    pts = rng.normal(size=(200, 3))
+    params = FoilParams(subdivision_level=1)
+    st, work = _state_and_work(pts, params)
+    free = np.flatnonzero(~st.fixed)
+    v0 = free[0]
+    limit = work.star.step_limit(work.vf_ptr, work.vf)[v0]
+    # the per-vertex limit keeps the vertex short of c: it is below its distance to c
+    assert 0 < limit < np.linalg.norm(st.vertices[v0] - work.com)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_wrapped_foil_is_star_shaped_from_the_centre_of_mass(seed):
+    """The end result, checked independently: all faces face away from the cloud's centre of mass,
+    each ray from it crosses the foil exactly once, every point is enclosed."""
+    rng = np.random.default_rng(seed)
+    arms = [rng.normal(size=3) for _ in range(5)]
+    pts = np.concatenate([rng.uniform(0, 1, (150, 1)) * a + rng.normal(scale=0.05, size=(150, 3)) for a in arms])
+    res = wrap(pts, FoilParams(subdivision_level=2, deformation_max_iterations=60))
+    v, f = res.vertices, res.faces
+    com = pts.mean(axis=0)  # the cloud has no duplicates: the guard's centre
+    a, b, e = v[f[:, 0]] - com, v[f[:, 1]] - com, v[f[:, 2]] - com
+    assert (np.einsum("ij,ij->i", a, np.cross(b, e)) > 0).all()
+    u = rng.normal(size=(200, 3))
+    hits = _ray_hits(com, u / np.linalg.norm(u, axis=1, keepdims=True), v[f])
+    assert all(len(h) == 1 for h in hits)
+    assert enclosed(v, f, pts, on_surface_tol=1e-9).all()
+    assert len(self_intersections(v, f)) == 0
+    assert volume(v, f) < 0.6 * volume(*_hull(pts))
+
+
+def _hull(pts):
+    from scipy.spatial import ConvexHull
+
+    h = ConvexHull(pts)
+    f = h.simplices.copy()
+    a, b, e = pts[f[:, 0]], pts[f[:, 1]], pts[f[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, e - a), h.equations[:, :3]) < 0
+    f[flip] = f[flip][:, [0, 2, 1]]
+    return pts, f
+
+
+def test_float32_rounded_result_keeps_the_promises_far_from_the_origin():
+    rng = np.random.default_rng(2)
+    # a small cloud far from the origin (the demo's focal body is 0.03 wide at z = 0.97)
+    pts = (rng.normal(size=(600, 3)) * [0.01, 0.01, 0.005] + [0.5, -0.3, 0.97]).astype(np.float32).astype(float)
+    res = wrap(pts, FoilParams(subdivision_level=2, deformation_max_iterations=50))
+    assert not any("general" in w for w in res.warnings)
+    v32 = res.vertices.astype(np.float32).astype(float)
+    assert len(self_intersections(v32, res.faces, eps=0.0)) == 0
+    assert enclosed(v32, res.faces, pts, on_surface_tol=1e-6).all()
+    a, b, e = v32[res.faces[:, 0]], v32[res.faces[:, 1]], v32[res.faces[:, 2]]
+    c = res.state.to_cloud(res.state._cache.com[None])[0]
+    assert (np.einsum("ij,ij->i", a - c, np.cross(b - c, e - c)) > 0).all()
+
+
+def test_general_guard_is_still_available_and_keeps_the_promises():
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(150, 3))
+    res = wrap(pts, FoilParams(subdivision_level=1, deformation_max_iterations=10, guard="GENERAL"))
+    assert res.state._cache.star is None
+    assert enclosed(res.vertices, res.faces, pts, on_surface_tol=1e-9).all()
+    assert len(self_intersections(res.vertices, res.faces)) == 0
