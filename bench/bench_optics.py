@@ -85,18 +85,21 @@ def operator_bench(a, report):
     report(
         "cast_rays_operator_analytic",
         t,
-        extra=f"(trace {ts:.3f} s, grid {gs:.3f} s, {shape}; the rest is the validation summary and Blender data)",
+        extra=f"(best trace + grid: trace {ts:.3f} s, grid {gs:.3f} s, {shape}; the rest is the validation "
+        "summary and Blender data)",
     )
     report("cast_rays_analytic_trace_plus_grid", tg, extra="(the issue's goal: at most bvhtree_python_loop)")
     del mirror["ffmg_mirror"]
     for tracer in ("BVH", "NUMPY"):
         scene.ffmg.mesh_tracer = tracer
+        inner.clear()
         t, cloud = best(cast, a.repeat)
+        tg, ts = min(inner)
         report(
             f"cast_rays_operator_{tracer.lower()}",
             t,
-            extra=f"(trace {cloud['ffmg_trace_seconds']:.3f} s, "
-            f"grid {cloud['ffmg_grid_seconds']:.3f} s; re-traces only reflected rays the hull bound cannot clear)",
+            extra=f"(best trace + grid {tg:.3f} s: trace {ts:.3f} s, grid {tg - ts:.3f} s; re-traces only "
+            "reflected rays the hull bound cannot clear)",
         )
 
 
