@@ -124,6 +124,12 @@ def _chunks(n_sorted, budget):
         n0 = int(n_sorted[i])
         j_waste = int(np.searchsorted(n_sorted, int(slack * n0), side="right"))
         j = min(j_waste, i + max(1, budget // max(n0, 1)))
+        if (j - i) * n0 < budget // 8 and j < n:
+            # Few rays share this count: pad rows to a longer one instead, as far as a quarter
+            # budget goes (the Python overhead of tiny chunks outweighs masking the padding).
+            width = min(n - i, budget // 4 // max(n0, 1) + 1)
+            cost = np.arange(1, width + 1) * n_sorted[i : i + width]
+            j = max(j, i + int(np.searchsorted(cost, budget // 4, side="right")))
         while j - i > 1 and (j - i) * int(n_sorted[j - 1]) > 2 * budget:
             j = i + (j - i) // 2
         out.append((i, j))
