@@ -149,7 +149,11 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     if len(rows) == 0:
         return flagged
     cls = 2 * (step_b[rows] > 0) + (step_o[rows] > 0)
-    order = np.lexsort((n_ev[rows], cls))
+    nr = n_ev[rows]
+    if int(nr.max()) < 4096:  # one int16 key: numpy's stable sort is then a radix sort
+        order = np.argsort((cls.astype(np.int16) << 12) | nr.astype(np.int16), kind="stable")
+    else:
+        order = np.lexsort((nr, cls))
     rows, cls = rows[order], cls[order]
     nr = n_ev[rows]
     cuts = np.flatnonzero(np.diff(cls)) + 1
