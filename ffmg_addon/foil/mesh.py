@@ -129,20 +129,29 @@ def initial_hull(q: np.ndarray, inflate: float) -> tuple[np.ndarray, np.ndarray,
             both = np.concatenate([base + off * n, base - off * n])
         verts, faces = oriented_hull(both)
         x = both[verts]
-        faces, _ = improve_flat_triangulation(x, faces, points=q)
-        x, faces = _tent_all(x, faces)
+        faces, _ = improve_flat_triangulation(x, faces, points=q, centre=c)
+        x, faces = _tent_all(x, faces, c)
         return x, faces, np.full(len(x), -1, dtype=np.int64), True
     verts, faces = oriented_hull(q)
     x = q[verts].copy()
-    faces, _ = improve_flat_triangulation(x, faces, points=q)
-    x, faces = _tent_all(x, faces)
+    com = q.mean(axis=0)  # the star guard's centre: the hull must stay star-shaped from it
+    faces, _ = improve_flat_triangulation(x, faces, points=q, centre=com)
+    x, faces = _tent_all(x, faces, com)
     pid = np.concatenate([verts.astype(np.int64), np.full(len(x) - len(verts), -1, np.int64)])
     return x, faces, pid, False
 
 
-def _tent_all(x: np.ndarray, faces: np.ndarray, rounds: int = 8):
+def _seen_outward(tri: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Bool (...): triangles (..., 3, 3) positively oriented seen from centre, det(a−c, b−c, e−c)
+    above a relative margin of 1e-9 (so a face nearly edge-on to centre does not count)."""
+    a, b, e = tri[..., 0, :] - centre, tri[..., 1, :] - centre, tri[..., 2, :] - centre
+    det = _dot(a, _cross(b, e))
+    scale = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1) * np.linalg.norm(e, axis=-1)
+    return det > 1e-9 * scale
+
+
+def _tent_all(x: np.ndarray, faces: np.ndarray, centre: np.ndarray, rounds: int = 8):
     """``tent_caps`` until no cap is left that it can split (caps sharing a neighbour wait a round)."""
-    centre = x.mean(axis=0)
     for _ in range(rounds):
         x, faces, n = tent_caps(x, faces, centre)
         if n == 0:
@@ -264,6 +273,7 @@ def improve_flat_triangulation(
     on_tol: float = FLIP_ON_TOL,
     max_rounds: int = 100,
     active: np.ndarray | None = None,
+    centre: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Lawson edge flips on (nearly) flat edges that raise the smaller angle of the two faces.
 
@@ -283,8 +293,10 @@ def improve_flat_triangulation(
 
     Each round flips an independent set (every face in at most one flip), vectorized; later
     rounds look only at edges of faces just flipped. ``active`` (bool per face) limits the
-    first round to edges of those faces. It stops when no flip is left or after
-    ``max_rounds``. Returns (faces, number of flips).
+    first round to edges of those faces. With ``centre``, a flip is made only if both new faces
+    are seen from outside from it (``_seen_outward``), so a hull star-shaped from ``centre``
+    stays so. It stops when no flip is left or after ``max_rounds``. Returns (faces, number of
+    flips).
     """
     x = np.asarray(verts, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).copy()
@@ -337,6 +349,8 @@ def improve_flat_triangulation(
         n_old = _cross(po[:, :, 1] - po[:, :, 0], po[:, :, 2] - po[:, :, 0]).sum(axis=1)
         n_new = _cross(pn[:, :, 1] - pn[:, :, 0], pn[:, :, 2] - pn[:, :, 0])
         ok &= np.all(np.einsum("nki,ni->nk", n_new, n_old) > 0, axis=1)
+        if centre is not None:  # keep the hull star-shaped from centre (the star guard needs it)
+            ok &= np.all(_seen_outward(pn, centre), axis=1)
         # compact everything to the survivors
         c0, gain, new, pn = c0[ok], (new_min - old_min)[ok], new[ok], pn[ok]
         f1, f2, m, k, key, twist = f1[c0], f2[c0], m[c0], k[c0], key[c0], twist[c0]
@@ -469,8 +483,11 @@ def tent_caps(
     def det(p0, p1, p2, q):
         return _dot(_cross(p1 - p0, p2 - p0), q - p0)
 
-    # the apex must be outside both old faces: the region only grows
+    # the apex must be outside both old faces: the region only grows; and the four new faces
+    # must be seen from outside from centre, so the hull stays star-shaped from it
     keep = (det(M, U, W, C) >= 0) & (det(W, U, K, C) > 0)
+    quad = np.stack([np.stack(t, axis=1) for t in ((M, U, C), (M, C, W), (W, C, K), (C, U, K))], axis=1)
+    keep &= np.all(_seen_outward(quad, centre), axis=1)
     ids = np.flatnonzero(keep)
     while len(ids):
         nc = len(x) + np.arange(len(ids))

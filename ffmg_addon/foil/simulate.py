@@ -39,6 +39,8 @@ BUDGET_CAP_STEPS = 3.0
 # largest vertex move and the spread of the displacements in the cells around it) adds up to
 # L/2; L/2 > m_tol, so a freshly rebuilt face can always take a step.
 PAIR_RADIUS_STEPS = 3.0
+# Star guard snapping: distances to cloud points are looked up this many tolerances ahead.
+SNAP_LOOKAHEAD = 4.0
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
 
@@ -144,7 +146,8 @@ class _Work:
         self.local_centres = None
         self.local_age = 0
         self.star = None  # a star.StarGuard when the star guard runs
-        self.snap_pending = None  # star guard: vertices with a cloud point in snapping reach
+        self.snap_reach = None  # star guard: per vertex, a lower bound of its distance to a free point
+        self.unclaimed_tree = None  # star guard: (cKDTree, point ids) of the points not yet claimed
         self.topology(state)
 
     def topology(self, state: FoilState):
@@ -425,7 +428,11 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
     p = (params.pr_in - params.pr_out) * params.pressure_scaling_factor * state.ramp
 
     # ---- forces (Step 3)
-    cross, farea, unit_old = forces.face_geometry(x, f)
+    if work.star is not None:  # the guard's frame already holds the face normals at x
+        cross = np.ascontiguousarray(work.star.frame.normal.T)
+        farea = 0.5 * work.star.frame.norm_n
+    else:
+        cross, farea, _ = forces.face_geometry(x, f)
     varea = forces.vertex_areas(farea, work.T)
     f_el, kappa = forces.elastic_forces(
         x, work.edges, state.rest, work.S, params.stiffness, params.max_strain, params.strain_factor
@@ -585,7 +592,7 @@ def _iterate_star(state: FoilState, work: _Work, params: FoilParams) -> dict:
     _clamp(d, s, guard.step_limit(work.vf_ptr, work.vf))
     d = _star_move(state, work, d, halve=True)
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
-    snap_disp = _snap_star(state, work, params, disp > 0) if params.apply_snapping else np.zeros(len(x))
+    snap_disp = _snap_star(state, work, params, disp) if params.apply_snapping else np.zeros(len(x))
     state.iteration += 1
     max_disp = float(np.maximum(disp, snap_disp).max()) if len(x) else 0.0
     return _finish_iteration(state, work, params, d, max_disp, extra)
@@ -621,37 +628,35 @@ def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.
     return d
 
 
-def _snap_star(state: FoilState, work: _Work, params: FoilParams, moved: np.ndarray) -> np.ndarray:
+def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarray) -> np.ndarray:
     """Step 4's adaptive snapping under the star guard: free vertices jump onto the nearest
     unclaimed cloud point within the snapping tolerance and become fixed; a snap that would
-    break a check is dropped. Only vertices that moved, or that had a point in reach last time,
-    are looked at (for the others nothing changed but claims). Returns the snap distance per
-    vertex."""
+    break a check is dropped. Returns the snap distance per vertex.
+
+    Each vertex keeps a lower bound of its distance to the nearest unclaimed point (``reach``:
+    measured up to SNAP_LOOKAHEAD tolerances, less its moves since); only vertices whose bound
+    has fallen below the tolerance are looked up again (claims only take points away)."""
     x = state.vertices
     nv, n = len(x), len(work.q)
+    tol = params.snapping_tolerance
     out = np.zeros(nv)
-    pending = getattr(work, "snap_pending", None)
-    if pending is None or len(pending) != nv:
-        pending = np.ones(nv, dtype=bool)
-    cand = np.flatnonzero(~state.fixed & (moved | pending))
-    pending = np.zeros(nv, dtype=bool)
-    work.snap_pending = pending
+    reach = work.snap_reach
+    if reach is None or len(reach) != nv:
+        reach = work.snap_reach = np.zeros(nv)
+    reach -= disp
+    cand = np.flatnonzero(~state.fixed & (reach < tol))
     if len(cand) == 0:
         return out
     limit = work.star.step_limit(work.vf_ptr, work.vf)
+    guard = work.star
+    look = SNAP_LOOKAHEAD * tol
     for _ in range(params.max_nn_snapping_iterations):
         if len(cand) == 0:
             break
-        kq = min(4, n)
-        dq, jq = work.tree.query(x[cand], k=kq, distance_upper_bound=params.snapping_tolerance)
-        dq, jq = dq.reshape(len(cand), kq), jq.reshape(len(cand), kq)
-        ok = jq < n
-        ok[ok] &= ~work.claimed[jq[ok]]
-        has = ok.any(axis=1)
-        col = np.argmax(ok, axis=1)
-        r = np.flatnonzero(has)
-        v, pt, dist = cand[r], jq[r, col[r]], dq[r, col[r]]
-        pending[v] = True  # a point in reach: look again next iteration unless snapped now
+        near, pt = _nearest_unclaimed(work, x[cand], look)
+        reach[cand] = near
+        try_ = np.flatnonzero(near < tol)
+        v, pt, dist = cand[try_], pt[try_], near[try_]
         short = dist < limit[v]
         v, pt, dist = v[short], pt[short], dist[short]
         if len(v) == 0:
@@ -662,7 +667,6 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, moved: np.ndar
         v, pt, dist = v[first], pt[first], dist[first]
         d = np.zeros_like(x)
         d[v] = work.q[pt] - x[v]
-        guard = work.star
         guard.targets = np.full(n, -1, dtype=np.int64)
         guard.targets[pt] = v
         moved = _star_move(state, work, d, halve=False)
@@ -672,15 +676,53 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, moved: np.ndar
         if len(v) == 0:
             break
         guard.ignore[pt] = True  # from now on the point sits on its (fixed) vertex
-        pending[v] = False
         state.fixed[v] = True
         state.point_id[v] = pt
         work.claimed[pt] = True
         out[v] = dist
         work.mobility_dirty = True
-        cand = np.setdiff1d(cand[has], v)  # the rest may find another point next round
+        # the others near a point just claimed may find another one in the next round
+        cand = cand[try_]
+        cand = cand[~state.fixed[cand]]
         limit = guard.step_limit(work.vf_ptr, work.vf)
     return out
+
+
+def _nearest_unclaimed(work: _Work, y: np.ndarray, bound: float):
+    """Distance (capped at bound) and index of the nearest unclaimed cloud point to each row
+    of y. A tree over the unclaimed points is rebuilt once claims have thinned it by 5%; points
+    claimed since are skipped by looking a few neighbours further for the rows that need it."""
+    free_pts = np.flatnonzero(~work.claimed)
+    cached = getattr(work, "unclaimed_tree", None)
+    if cached is None or cached[1].size > 1.05 * free_pts.size + 16:
+        cached = work.unclaimed_tree = (cKDTree(work.q[free_pts]) if len(free_pts) else None, free_pts)
+    tree, ids = cached
+    m = len(y)
+    dist, pt = np.full(m, bound), np.full(m, -1, dtype=np.int64)
+    if tree is None or m == 0:
+        return dist, pt
+    d1, j1 = tree.query(y, k=1, distance_upper_bound=bound)
+    found = j1 < len(ids)
+    g = np.where(found, ids[np.minimum(j1, len(ids) - 1)], -1)
+    stale = found & work.claimed[np.maximum(g, 0)]
+    good = found & ~stale
+    dist[good], pt[good] = d1[good], g[good]
+    if stale.any():
+        rows = np.flatnonzero(stale)
+        k = min(16, len(ids))
+        dk, jk = tree.query(y[rows], k=k, distance_upper_bound=bound)
+        dk, jk = dk.reshape(len(rows), k), jk.reshape(len(rows), k)
+        ok = jk < len(ids)
+        gk = ids[np.minimum(jk, len(ids) - 1)]
+        ok &= ~work.claimed[gk]
+        has = ok.any(axis=1)
+        col = np.argmax(ok, axis=1)
+        r = np.arange(len(rows))
+        # none of the k unclaimed: the k-th distance (or the bound) is still a lower bound
+        kth = np.where(jk[:, -1] < len(ids), dk[:, -1], bound)
+        dist[rows] = np.where(has, dk[r, col], kth)
+        pt[rows] = np.where(has, gk[r, col], -1)
+    return dist, pt
 
 
 def _refine_contact(state: FoilState, work: _Work, params: FoilParams, exclude=None, depth: int = 0) -> int:

@@ -68,14 +68,17 @@ def face_neighbours(face_edge: np.ndarray) -> np.ndarray:
 class Frame:
     """Per-face quantities of a foil seen from c: the corner vector A = a − c, the three cone
     normals (B×E, E×A, A×B), the face normal n (their sum, = (b − a)×(e − a)), det = A·(B×E),
-    Σ|cone normals| and the plane distance det/|n|. Rows can be recomputed in place."""
+    Σ|cone normals| and the plane distance det/|n|. Rows can be recomputed in place.
+
+    Arrays are component-major (A is 3×F, cones 3×3×F: cone k, component j, face), so every
+    arithmetic step runs over contiguous rows of F numbers."""
 
     def __init__(self, x: np.ndarray, faces: np.ndarray, c: np.ndarray):
         nf = len(faces)
-        self.A = np.empty((nf, 3))
-        self.mid = np.empty((nf, 3))
-        self.cones = np.empty((nf, 3, 3))
-        self.normal = np.empty((nf, 3))
+        self.A = np.empty((3, nf))
+        self.mid = np.empty((3, nf))
+        self.cones = np.empty((3, 3, nf))
+        self.normal = np.empty((3, nf))
         self.det = np.empty(nf)
         self.norm_n = np.empty(nf)
         self.cone_norms = np.empty(nf)
@@ -85,27 +88,38 @@ class Frame:
     def update(self, x, faces, c, rows) -> None:
         """Recompute the rows (faces[rows]) at positions x."""
         f = faces[rows]
-        A, B, E = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
-        cones = np.empty((len(f), 3, 3))
+        xt = (x - c).T  # 3×V view; the gathers below give contiguous 3×m arrays
+        A, B, E = xt[:, f[:, 0]], xt[:, f[:, 1]], xt[:, f[:, 2]]
+        cones = np.empty((3, 3, len(f)))
         for k, (u, v) in enumerate(((B, E), (E, A), (A, B))):
-            cones[:, k, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-            cones[:, k, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-            cones[:, k, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        normal = cones.sum(axis=1)
-        det = np.einsum("ij,ij->i", A, cones[:, 0])
-        norm_n = np.sqrt(np.einsum("ij,ij->i", normal, normal))
-        self.A[rows] = A
-        self.mid[rows] = A + B + E
-        self.cones[rows] = cones
-        self.normal[rows] = normal
+            np.multiply(u[1], v[2], out=cones[k, 0])
+            cones[k, 0] -= u[2] * v[1]
+            np.multiply(u[2], v[0], out=cones[k, 1])
+            cones[k, 1] -= u[0] * v[2]
+            np.multiply(u[0], v[1], out=cones[k, 2])
+            cones[k, 2] -= u[1] * v[0]
+        normal = cones[0] + cones[1] + cones[2]
+        det = A[0] * cones[0, 0] + A[1] * cones[0, 1] + A[2] * cones[0, 2]
+        norm_n = np.sqrt(normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2)
+        sq = cones * cones
+        cone_norms = np.sqrt(sq[:, 0] + sq[:, 1] + sq[:, 2]).sum(axis=0)
+        self.A[:, rows] = A
+        self.mid[:, rows] = A + B + E
+        self.cones[:, :, rows] = cones
+        self.normal[:, rows] = normal
         self.det[rows] = det
         self.norm_n[rows] = norm_n
-        self.cone_norms[rows] = np.sqrt(np.einsum("fkj,fkj->fk", cones, cones)).sum(axis=1)
+        self.cone_norms[rows] = cone_norms
         self.plane_distance[rows] = det / np.maximum(norm_n, 1e-300)
+
+    def cone_coords(self, f: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """(m, 3): P·(cone normal k) of each point P (relative to c) in its face f, un-normalised
+        (divide by det for the cone coordinates β)."""
+        return np.einsum("kjm,mj->mk", self.cones[:, :, f], P)
 
     def directions(self) -> np.ndarray:
         """Unit directions from c to the face centroids."""
-        return _unit(self.mid)
+        return _unit(self.mid.T)
 
     def oriented(self, noise: float, rows=slice(None)) -> np.ndarray:
         """Faces positively oriented from c with a margin that float32 rounding of the vertices
@@ -115,8 +129,10 @@ class Frame:
     def inside_distance(self, f: np.ndarray, P: np.ndarray) -> np.ndarray:
         """Distance of the points P (relative to c) inside the plane of their faces f (negative:
         outside)."""
-        n = self.normal[f]
-        return (np.einsum("ij,ij->i", self.A[f], n) - np.einsum("ij,ij->i", P, n)) / np.maximum(self.norm_n[f], 1e-300)
+        n = self.normal[:, f]
+        return (np.einsum("jm,jm->m", self.A[:, f], n) - np.einsum("mj,jm->m", P, n)) / np.maximum(
+            self.norm_n[f], 1e-300
+        )
 
     @property
     def volume(self) -> float:
@@ -155,7 +171,7 @@ class StarGuard:
         return 0.9 * np.minimum.reduceat(h[vf], vf_ptr[:-1])
 
     def _cone_coords(self, frame: Frame, f, P):
-        return np.einsum("mkj,mj->mk", frame.cones[f], P)
+        return frame.cone_coords(f, P)
 
     def _walk(self, frame: Frame, pf, idx):
         """Move the points idx to the faces whose cones hold them; returns the unresolved ones."""
@@ -201,7 +217,7 @@ class StarGuard:
             part = left[a : a + chunk]
             self._test_candidates(frame, pf, part, np.broadcast_to(all_faces, (len(part), len(all_faces))))
         if len(left):
-            beta = np.einsum("mkj,mj->mk", frame.cones[pf[left]], self.P[left])
+            beta = frame.cone_coords(pf[left], self.P[left])
             tol = 1e-12 * np.linalg.norm(self.P[left], axis=1)[:, None] * frame.cone_norms[pf[left]][:, None]
             left = left[~(beta >= -tol).all(axis=1)]
         return left
@@ -209,7 +225,7 @@ class StarGuard:
     def _test_candidates(self, frame: Frame, pf, idx, cand):
         """Set pf[idx] to the first candidate face whose cone holds the point; returns the rest."""
         P = self.P[idx]
-        beta = np.einsum("mckj,mj->mck", frame.cones[cand], P)
+        beta = np.einsum("kjmc,mj->mck", frame.cones[:, :, cand], P)
         tol = 1e-12 * np.linalg.norm(P, axis=1)[:, None, None] * frame.cone_norms[cand][:, :, None]
         inside = (beta >= -tol).all(axis=2)
         has = inside.any(axis=1)

@@ -133,7 +133,7 @@ def test_nearly_collinear_cap_flip_keeps_points_inside_or_refuses():
     assert enclosed(x, kept, cloud, on_surface_tol=1e-12).all()
     assert _corner_min_deg(x, kept) < 1e-3  # the cap is still there
     # ... and the cap gets a tent instead: a vertex off its long edge, only adding volume
-    x3, f3 = fm._tent_all(x, kept)
+    x3, f3 = fm._tent_all(x, kept, x.mean(axis=0))
     assert len(x3) == len(x) + 1
     assert is_closed_manifold(f3) and is_consistently_oriented(f3)
     assert volume(x3, f3) >= volume(x, kept)
