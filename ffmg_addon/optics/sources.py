@@ -108,12 +108,32 @@ def aperture_for_points(points: np.ndarray, margin: float | None = None) -> Aper
 
 
 def _inside_polygon(pts, poly):
-    """True for points inside the convex polygon ``poly`` (counter-clockwise, as Qhull gives it in 2D)."""
-    poly = np.asarray(poly)
+    """True for points inside the convex polygon ``poly`` (counter-clockwise, as Qhull gives it in 2D).
+
+    A point is inside when it is on the left of every edge. Points well inside the
+    polygon's inscribed circle (about its vertex mean) or well outside its circumscribed
+    one are settled at once; only the thin ring between is tested edge by edge, so the
+    answer is the edge-by-edge one for every point.
+    """
+    poly = np.asarray(poly, dtype=float)
+    pts = np.asarray(pts, dtype=float)
     nxt = np.roll(poly, -1, axis=0)
-    inside = np.ones(len(pts), dtype=bool)
-    for a, b in zip(poly, nxt):
-        inside &= (b[0] - a[0]) * (pts[:, 1] - a[1]) - (b[1] - a[1]) * (pts[:, 0] - a[0]) >= 0
+    c = poly.mean(axis=0)
+    e = nxt - poly
+    le = np.hypot(e[:, 0], e[:, 1])
+    ok = le > 0
+    r_in = float(np.min((e[ok, 0] * (c[1] - poly[ok, 1]) - e[ok, 1] * (c[0] - poly[ok, 0])) / le[ok]))
+    r_out = float(np.max(np.hypot(poly[:, 0] - c[0], poly[:, 1] - c[1])))
+    margin = 1e-9 * (r_out + float(np.abs(c).max()))
+    r2 = (pts[:, 0] - c[0]) ** 2 + (pts[:, 1] - c[1]) ** 2
+    inside = r2 <= max(r_in - margin, 0.0) ** 2
+    ring = np.flatnonzero(~inside & (r2 <= (r_out + margin) ** 2))
+    if len(ring):
+        q = pts[ring]
+        keep = np.ones(len(ring), dtype=bool)
+        for a, b in zip(poly, nxt):
+            keep &= (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0]) >= 0
+        inside[ring] = keep
     return inside
 
 
