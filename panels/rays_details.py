@@ -41,10 +41,6 @@ class FFMG_PT_rays_settings(RaysSubPanel, bpy.types.Panel):
         draw_props(layout, settings, RAY_SETTINGS)
         draw_props(layout, settings, GRID_SETTINGS)
         col = layout.column(align=True)
-        if not hasattr(settings, "grid_output"):  # no scene setting: the option on the operator itself
-            props = draw_operator(col, "ffmg.cast_rays", text="Cast Rays, Keep Grid Image", icon="IMAGE_DATA")
-            if props is not None:
-                props.grid_output = "IMAGE"
         draw_operator(col, "ffmg.add_segmented_mirror", icon="MESH_ICOSPHERE")
 
 

@@ -23,6 +23,7 @@ cKDTree per group of similarly sized faces (``distance.FaceIndex``).
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .distance import FaceIndex, _near_pairs
 from .mesh import _faces
@@ -256,13 +257,45 @@ def candidate_pairs(index: FaceIndex):
     return np.concatenate(ii).astype(np.int64), np.concatenate(jj).astype(np.int64)
 
 
+# Candidate pairs held at once by ``self_intersections`` (memory stays bounded however long
+# and thin the faces are, e.g. a star-shaped foil's faces spanning a neck).
+PAIR_BUDGET = 1 << 21
+
+
 def self_intersections(vertices, faces, eps: float = 1e-12, index: FaceIndex | None = None) -> np.ndarray:
-    """All pairs of faces (K×2, i < j, sorted) that share no vertex and intersect."""
+    """All pairs of faces (K×2, i < j, sorted) that share no vertex and intersect.
+
+    The candidate pairs of each group pair are counted first (per face, the faces of the other
+    group within the summed radii) and then generated, filtered and tested in chunks of faces
+    holding at most PAIR_BUDGET candidates, so memory is bounded by the budget."""
     index = index or FaceIndex(vertices, faces)
     if len(index.faces) < 2:
         return np.zeros((0, 2), np.int64)
-    i, j = candidate_pairs(index)
-    return _filter_and_test(index, i, j, eps)
+    c = index.centroids
+    out = []
+    g = index.groups
+    for a in range(len(g)):
+        ia, _, ra = g[a]
+        for b in range(a, len(g)):
+            ib, tb, rb = g[b]
+            radius = (ra + rb) * (1 + 1e-9)
+            counts = np.asarray(tb.query_ball_point(c[ia], radius, return_length=True), dtype=np.int64)
+            ends = np.searchsorted(np.cumsum(counts), np.arange(1, counts.sum() // PAIR_BUDGET + 2) * PAIR_BUDGET)
+            bounds = np.unique(np.concatenate([[0], np.minimum(ends + 1, len(ia)), [len(ia)]]))
+            for s, e in zip(bounds[:-1], bounds[1:]):
+                sub = ia[s:e]
+                sdm = cKDTree(c[sub]).sparse_distance_matrix(tb, radius, output_type="ndarray")
+                i, j = sub[sdm["i"]], ib[sdm["j"]]
+                if a == b:
+                    keep = i < j
+                    i, j = i[keep], j[keep]
+                if len(i):
+                    out.append(_filter_and_test(index, i, j, eps))
+    if not out:
+        return np.zeros((0, 2), np.int64)
+    pairs = np.concatenate(out)
+    key = np.unique(pairs[:, 0] * np.int64(len(index.faces)) + pairs[:, 1])
+    return np.stack([key // len(index.faces), key % len(index.faces)], axis=1).astype(np.int64)
 
 
 def intersecting_pairs_between(vertices, faces, face_subset, eps: float = 1e-12, index: FaceIndex | None = None):

@@ -100,6 +100,16 @@ class RayParams:
         "Also keep the whole density grid: a point cloud with one vertex per non-empty cell, INT 'density' and "
         "FLOAT 'path_length' (e.g. for Geometry Nodes' Points to Volume)",
     )
+    grid_output: str = param(
+        "NONE",
+        "Also keep the whole density grid to look at: Image packs a float image into the .blend, named after the "
+        "focal body, with the grid's z slices side by side (density ÷ the highest count)",
+        name="Keep Grid As",
+        items=(
+            ("NONE", "None", "Keep no image of the grid"),
+            ("IMAGE", "Image", "A float image packed into the .blend: the grid's z slices side by side"),
+        ),
+    )
     max_memory_mb: float = param(
         2048.0,
         "Refuse a grid or ray set whose arrays would need more memory than this (MiB)",
