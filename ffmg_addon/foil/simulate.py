@@ -148,6 +148,8 @@ class _Work:
         self.star = None  # a star.StarGuard when the star guard runs
         self.snap_reach = None  # star guard: per vertex, a lower bound of its distance to a free point
         self.unclaimed_tree = None  # star guard: (cKDTree, point ids) of the points not yet claimed
+        self.last_move = None  # star guard: each vertex's last step, and its reversal damping
+        self.damping = None
         self.topology(state)
 
     def topology(self, state: FoilState):
@@ -589,13 +591,107 @@ def _iterate_star(state: FoilState, work: _Work, params: FoilParams) -> dict:
     x = state.vertices
     guard = work.star
     d, s, extra = _propose(state, work, params, params.m_tol)
+    d, s = _damp_reversals(work, d, s)
     _clamp(d, s, guard.step_limit(work.vf_ptr, work.vf))
     d = _star_move(state, work, d, halve=True)
+    work.last_move = d.copy()
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
     snap_disp = _snap_star(state, work, params, disp) if params.apply_snapping else np.zeros(len(x))
     state.iteration += 1
     max_disp = float(np.maximum(disp, snap_disp).max()) if len(x) else 0.0
+    if params.refine_contact and state.iteration % REFINE_EVERY == 0:
+        _refine_star(state, work, params)
+        d = np.concatenate([d, np.zeros((len(state.vertices) - len(d), 3))])
     return _finish_iteration(state, work, params, d, max_disp, extra)
+
+
+def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
+    """Split the foil's long edges at their midpoints (conforming red-green refinement: the
+    surface, as a set, does not move, so every promise carries over) where an edge is longer
+    than twice the snapping tolerance and twice the cloud's point spacing near it, longest
+    first, up to ``refine_max_factor`` × the refined hull's vertices. The new vertices are free,
+    so the foil can follow the cloud further into the concavities visible from the centre.
+    The star guard is rebuilt for the new faces. Returns the number of edges split."""
+    x, f = state.vertices, state.faces
+    nv = len(x)
+    room = int(params.refine_max_factor * state.initial_vertices) - nv
+    if room <= 0:
+        return 0
+    e = work.edges
+    a, b = x[e[:, 0]], x[e[:, 1]]
+    length = np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
+    _, near = work.tree.query(0.5 * (a + b))
+    long_ = np.flatnonzero((length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near]))
+    if len(long_) == 0:
+        return 0
+    # longest first; a split adds one vertex (closure may add a few more)
+    take = long_[np.argsort(-length[long_], kind="stable")[: max(1, room // 2)]]
+    marked = np.zeros(len(e), dtype=bool)
+    marked[take] = True
+    noise = star.float32_noise(state.centre, state.half)
+    fe = work.face_edge
+    forbidden = np.zeros(len(e), dtype=bool)
+    for _ in range(8):  # leave out faces whose pieces would be too thin for the guard's margins
+        marked = _closure_avoiding(marked, forbidden, fe)
+        if not marked.any():
+            return 0
+        x_new, faces, parent = mesh.split_marked(x, f, marked, e, fe)
+        thin = ~star.Frame(x_new, faces, work.com).oriented(noise)
+        if not thin.any():
+            break
+        forbidden[fe[np.unique(parent[thin])].ravel()] = True
+    else:
+        return 0
+    nv2 = len(x_new)
+    # rest lengths: old edges keep theirs, the halves of a split edge get half of it, the new
+    # spokes start at their current length
+    new_edges, _ = mesh.edge_topology(faces, nv2)
+    rest = np.linalg.norm(x_new[new_edges[:, 1]] - x_new[new_edges[:, 0]], axis=1)
+    new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
+    old_key = e[:, 0] * np.int64(nv2) + e[:, 1]
+    pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
+    same = old_key[pos] == new_key
+    rest[same] = state.rest[pos[same]]
+    split = np.flatnonzero(~np.isin(old_key, new_key))  # the edges actually split (closure too)
+    mids = np.linalg.norm(x_new[nv:, None, :] - 0.5 * (a[split] + b[split])[None], axis=2).argmin(axis=0) + nv
+    for end in (0, 1):
+        k = np.minimum(e[split, end], mids) * np.int64(nv2) + np.maximum(e[split, end], mids)
+        at = np.searchsorted(new_key, k)
+        rest[at] = 0.5 * state.rest[split]
+    old = (state.vertices, state.faces, state.fixed, state.point_id, state.rest)
+    state.vertices = x_new
+    state.faces = faces
+    state.fixed = np.concatenate([state.fixed, np.zeros(nv2 - nv, dtype=bool)])
+    state.point_id = np.concatenate([state.point_id, np.full(nv2 - nv, -1, dtype=np.int64)])
+    state.rest = rest
+    guard, work.star = work.star, None
+    work.connectivity(state)
+    _start_star(state, work)
+    if work.star is None:  # cannot happen for midpoint splits; keep the old foil if it does
+        state.vertices, state.faces, state.fixed, state.point_id, state.rest = old
+        work.connectivity(state)
+        work.star = guard
+        state.warnings.pop()
+        return 0
+    if work.snap_reach is not None:
+        work.snap_reach = np.concatenate([work.snap_reach, np.zeros(nv2 - nv)])
+    work.mobility_dirty = True
+    return int(len(split))
+
+
+def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
+    """Halve a vertex's step each time it turns back on its last one, and let the factor recover
+    by a quarter per step that does not: explicit Euler can otherwise leave a stiff vertex
+    hopping between two positions (dt·ω near 2) and the foil never meets the convergence test."""
+    nv = len(d)
+    last = work.last_move
+    if last is None or len(last) != nv:
+        last = np.zeros_like(d)
+    damp = work.damping if work.damping is not None and len(work.damping) == nv else np.ones(nv)
+    back = np.einsum("ij,ij->i", d, last) < 0
+    damp = np.where(back, 0.5 * damp, np.minimum(1.0, 1.25 * damp))
+    work.damping = damp
+    return d * damp[:, None], s * damp
 
 
 def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.ndarray:
@@ -686,6 +782,25 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
         cand = cand[~state.fixed[cand]]
         limit = guard.step_limit(work.vf_ptr, work.vf)
     return out
+
+
+def _closure_avoiding(marked: np.ndarray, forbidden: np.ndarray, face_edge: np.ndarray) -> np.ndarray:
+    """The red-green closure of split_marked (a face with two marked edges gets its third),
+    made in advance so that no forbidden edge is split: a face whose closure would need a
+    forbidden edge gives up its marked edges instead, until nothing changes."""
+    marked = marked & ~forbidden
+    forbidden = forbidden.copy()
+    while True:
+        cnt = marked[face_edge].sum(axis=1)
+        two = cnt == 2
+        if not two.any():
+            return marked
+        blocked = two & forbidden[face_edge].any(axis=1)
+        if blocked.any():  # these faces stay whole: none of their edges may split
+            forbidden[face_edge[blocked].ravel()] = True
+            marked &= ~forbidden
+        grow = two & ~blocked
+        marked[face_edge[grow].ravel()] = True
 
 
 def _nearest_unclaimed(work: _Work, y: np.ndarray, bound: float):
