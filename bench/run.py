@@ -572,8 +572,12 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
 def _optics_runs():
     return [
         (["--rays", "10000", "--repeat", "1", "--no-bpy"], 5.0),
-        (["--rays", "200000", "--repeat", "1"], 30.0),
+        (["--rays", "200000", "--repeat", "3"], 60.0),
         (["--rays", "1000000", "--repeat", "1", "--no-bpy"], 35.0),
+        (["--rays", "10000", "--repeat", "1", "--cast-only"], 5.0),
+        (["--rays", "100000", "--repeat", "1", "--cast-only"], 8.0),
+        (["--rays", "1000000", "--repeat", "1", "--cast-only"], 15.0),
+        (["--rays", "10000000", "--repeat", "1", "--cast-only"], 90.0),
     ]
 
 
@@ -858,16 +862,9 @@ def optics_section(results) -> list[str]:
         elif r.get("note"):
             out.append(f"*Note: {r['note']}.*")
         out.append("")
-    big = [r for (_, args), r in rows if "1000000" in args and r.get("ok")]
-    est = ""
-    if big:
-        w = big[0]["wall_seconds"]
-        est = f" (10⁶ took {w:.0f} s here, so 10⁷ would take ~{w * 10 / 60:.0f} min)"
-    out.append(
-        "10⁷ rays: skipped: time" + est + ", and the optics core's own estimate "
-        "(`BYTES_PER_RAY` in `optics/cast.py`) puts its ray arrays near 2.9 GB."
-    )
-    out.append("")
+    if not any("10000000" in args and r.get("ok") for (_, args), r in rows):
+        out.append("10⁷ rays: not run in this pass (the plan's time budget).")
+        out.append("")
     return out
 
 
