@@ -652,8 +652,8 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
     same = old_key[pos] == new_key
     rest[same] = state.rest[pos[same]]
-    split = np.flatnonzero(~np.isin(old_key, new_key))  # the edges actually split (closure too)
-    mids = np.linalg.norm(x_new[nv:, None, :] - 0.5 * (a[split] + b[split])[None], axis=2).argmin(axis=0) + nv
+    split = np.flatnonzero(~np.isin(old_key, new_key))  # the edges split, in edge order
+    mids = nv + np.arange(len(split))  # split_marked numbers the midpoints in edge order
     for end in (0, 1):
         k = np.minimum(e[split, end], mids) * np.int64(nv2) + np.maximum(e[split, end], mids)
         at = np.searchsorted(new_key, k)
