@@ -606,10 +606,10 @@ def _iterate_star(state: FoilState, work: _Work, params: FoilParams) -> dict:
 
 
 def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
-    """Split the foil's long edges at their midpoints (conforming red-green refinement: the
-    surface, as a set, does not move, so every promise carries over) where an edge is longer
-    than twice the snapping tolerance and twice the cloud's point spacing near it, longest
-    first, up to ``refine_max_factor`` × the refined hull's vertices. The new vertices are free,
+    """Split the long edges of faces in contact at their midpoints (conforming red-green
+    refinement: the surface, as a set, does not move, so every promise carries over) where an
+    edge is longer than twice the snapping tolerance and twice the cloud's point spacing near
+    it, longest first, up to ``refine_max_factor`` × the refined hull's vertices. The new vertices are free,
     so the foil can follow the cloud further into the concavities visible from the centre.
     The star guard is rebuilt for the new faces. Returns the number of edges split."""
     x, f = state.vertices, state.faces
@@ -621,7 +621,17 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     a, b = x[e[:, 0]], x[e[:, 1]]
     length = np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
     _, near = work.tree.query(0.5 * (a + b))
-    long_ = np.flatnonzero((length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near]))
+    # only faces in contact: their cones hold a free point within m_tol of them (faces over empty
+    # space gain nothing from splitting but vertices free to sink between the points)
+    guard = work.star
+    touching = np.flatnonzero(~guard.ignore & (guard.slack < params.m_tol))
+    contact = np.zeros(len(f), dtype=bool)
+    contact[guard.pf[touching]] = True
+    in_contact = np.zeros(len(e), dtype=bool)
+    in_contact[work.face_edge[contact].ravel()] = True
+    long_ = np.flatnonzero(
+        in_contact & (length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near])
+    )
     if len(long_) == 0:
         return 0
     # longest first; a split adds one vertex (closure may add a few more)
