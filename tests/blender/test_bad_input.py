@@ -269,8 +269,9 @@ def test_running_the_foil_twice_makes_two_independent_foils():
     assert first.data is not second.data
 
 
-# Undo cannot run without a window (the bpy module and blender -b), so check the contract
-# Blender's undo system relies on: every operator that changes the file registers with UNDO.
+# Undo itself is exercised in test_undo.py (with the window in the context); here, the contract
+# Blender's undo system relies on for every operator: each one that changes the file registers
+# with UNDO.
 CHANGES_THE_FILE = [
     "FFMG_OT_add_mirror",
     "FFMG_OT_add_segmented_mirror",
