@@ -506,7 +506,9 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         plan.add("main", (c, "hull"), dict(base, method="hull"), overhead=2.0)
         if cgal_ok:
             plan.add("main", (c, "cgal"), dict(base, method="cgal", alpha_div=20.0), overhead=2.5)
-        plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0, budget=ffmg_budget)
+        # overhead: the metrics (exact self-intersections of a foil of 10k-20k vertices whose
+        # faces may span a cup's mouth or a dumbbell's neck take tens of seconds)
+        plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0 if q else 45.0, budget=ffmg_budget)
     if not a.no_optics:
         # (arguments, nominal seconds measured here): with bpy the script also times Blender's BVHTree and
         # the cast_rays operator; repeat 1 because its default of 3 takes ~80 s at 200k rays.
@@ -961,7 +963,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a ~2-minute version of every section")
     ap.add_argument("--out", default=os.path.join(HERE, "RESULTS.md"))
-    ap.add_argument("--budget", type=float, default=0.0, help="total seconds (default 1080, quick 110)")
+    ap.add_argument("--budget", type=float, default=0.0, help="total seconds (default 1320, quick 110)")
     ap.add_argument("--ffmg-budget", type=float, default=0.0, help="seconds per FFMG wrap in the main table")
     ap.add_argument("--clouds", default="", help="comma-separated subset of " + ",".join(CLOUD_ORDER))
     ap.add_argument("--no-scaling", action="store_true")
@@ -976,7 +978,7 @@ def main(argv=None) -> int:
         print(msg, flush=True)
 
     load0 = os.getloadavg()
-    clock = Clock(a.budget or (110.0 if a.quick else 1080.0))
+    clock = Clock(a.budget or (110.0 if a.quick else 1320.0))
     cgal_ok, cgal_info = ensure_deps(log)
     log(f"cgal: {cgal_info}")
     info_lines = machine_info(cgal_info if cgal_ok else "unavailable")
