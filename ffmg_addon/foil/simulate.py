@@ -653,21 +653,8 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     else:
         return 0
     nv2 = len(x_new)
-    # rest lengths: old edges keep theirs, the halves of a split edge get half of it, the new
-    # spokes start at their current length
-    new_edges, _ = mesh.edge_topology(faces, nv2)
-    rest = np.linalg.norm(x_new[new_edges[:, 1]] - x_new[new_edges[:, 0]], axis=1)
-    new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
-    old_key = e[:, 0] * np.int64(nv2) + e[:, 1]
-    pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
-    same = old_key[pos] == new_key
-    rest[same] = state.rest[pos[same]]
-    split = np.flatnonzero(~np.isin(old_key, new_key))  # the edges split, in edge order
-    mids = nv + np.arange(len(split))  # split_marked numbers the midpoints in edge order
-    for end in (0, 1):
-        k = np.minimum(e[split, end], mids) * np.int64(nv2) + np.maximum(e[split, end], mids)
-        at = np.searchsorted(new_key, k)
-        rest[at] = 0.5 * state.rest[split]
+    split = np.flatnonzero(marked)  # split_marked numbers the midpoints in this (edge) order
+    rest = _rest_after_splits(x_new, faces, e, state.rest, split)
     old = (state.vertices, state.faces, state.fixed, state.point_id, state.rest)
     state.vertices = x_new
     state.faces = faces
@@ -792,6 +779,24 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
         cand = cand[~state.fixed[cand]]
         limit = guard.step_limit(work.vf_ptr, work.vf)
     return out
+
+
+def _rest_after_splits(x_new, faces, old_edges, old_rest, split):
+    """Rest lengths after midpoint splits of the (sorted) old edges ``split``, whose midpoints
+    are vertices n_old, n_old + 1, … in that order: old edges keep theirs, the halves of a split
+    edge get half of it, the new spokes start at their current length."""
+    nv2 = len(x_new)
+    new_edges, _ = mesh.edge_topology(faces, nv2)
+    rest = np.linalg.norm(x_new[new_edges[:, 1]] - x_new[new_edges[:, 0]], axis=1)
+    new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
+    old_key = old_edges[:, 0] * np.int64(nv2) + old_edges[:, 1]
+    pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
+    same = old_key[pos] == new_key
+    rest[same] = old_rest[pos[same]]
+    mids = nv2 - len(split) + np.arange(len(split))  # old vertex ids are all below the midpoints
+    for end in (0, 1):
+        rest[np.searchsorted(new_key, old_edges[split, end] * np.int64(nv2) + mids)] = 0.5 * old_rest[split]
+    return rest
 
 
 def _closure_avoiding(marked: np.ndarray, forbidden: np.ndarray, face_edge: np.ndarray) -> np.ndarray:
@@ -945,18 +950,7 @@ def _refine_contact(state: FoilState, work: _Work, params: FoilParams, exclude=N
                 return 0
             ex = be if exclude is None else np.union1d(exclude, be)
             return _refine_contact(state, work, params, ex, depth + 1)
-    # rest lengths: old edges keep theirs, the halves of a split edge get half of it, the new
-    # spokes start at their current length
-    new_edges, _ = mesh.edge_topology(faces, nv2)
-    new_key = new_edges[:, 0] * np.int64(nv2) + new_edges[:, 1]
-    old_key = e[:, 0] * np.int64(nv2) + e[:, 1]
-    rest = np.linalg.norm(x_new[new_edges[:, 1]] - x_new[new_edges[:, 0]], axis=1)
-    pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
-    same = old_key[pos] == new_key
-    rest[same] = state.rest[pos[same]]
-    mids = nv + np.arange(len(take))
-    for end in (0, 1):
-        rest[np.searchsorted(new_key, e[take, end] * np.int64(nv2) + mids)] = 0.5 * state.rest[take]
+    rest = _rest_after_splits(x_new, faces, e, state.rest, take)
     state.vertices = x_new
     state.faces = faces
     state.fixed = np.concatenate([state.fixed, np.zeros(len(take), dtype=bool)])
