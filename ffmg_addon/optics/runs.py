@@ -39,6 +39,7 @@ import numpy as np
 from .traversal import GridSpec, clip_to_box, traverse
 
 _FLUSH = 1 << 22  # buffered event indices before a bincount into the difference arrays
+_FUSE = True  # fold the column offsets into σ where precision allows (tests turn it off)
 _SLACK = 1.0  # rows of a chunk have between n and _SLACK·n events (padding is masked)
 
 
@@ -53,30 +54,61 @@ def _shift_add(D, C, s, sign):
 
 
 class _Acc:
-    """One dominant-axis group's difference arrays, filled by buffered bincounts.
+    """One dominant-axis group's difference arrays, in its (b, c, a-slab) layout.
 
     A crossing adds +1 at its index i (column B) and −1 at i + 1 − step (column A, one
     slab on), where ``step`` is the flat offset between the two columns; all crossings
     with the same ``step`` share one bincount of i, and the −1s are that histogram
     shifted. Path lengths likewise: (1 − f) w at i, f w at i + 1, minus both at i − step.
+    Crossing indices wait in one buffer per (step, sign) (np.empty: pages are only
+    touched as they fill) until _FLUSH of them are in.
     """
 
-    def __init__(self, size: int, with_lengths: bool):
-        self.size = size
-        self.counts = np.zeros(size, dtype=np.int64)
-        self.lengths = np.zeros(size) if with_lengths else None
-        self.buf = {}
+    def __init__(self, shape, a: int, neg: bool, with_lengths: bool):
+        self.a, self.neg = a, neg
+        b, c = [x for x in range(3) if x != a]
+        self.dims = (shape[b], shape[c], shape[a] + 1)  # one spare slab: the −1 after the last
+        self.perm = np.argsort([b, c, a])
+        self.size = int(np.prod(self.dims))
+        self.counts = np.zeros(self.size, dtype=np.int64)
+        self.lengths = np.zeros(self.size) if with_lengths else None
+        self.bufs = {}
         self.plus, self.minus, self.widx, self.wval = [], [], [], []
 
-    def crossings(self, step: int, sign: int, idx, wr=None, wf=None):
-        b = self.buf.setdefault((step, sign), [[], [], [], 0])
-        b[0].append(idx)
+    def reserve(self, step: int, sign: int, n: int):
+        """Views of the next ``n`` slots of the (step, sign) buffer: (indices, wr, wf)."""
+        key = (step, sign)
+        b = self.bufs.get(key)
+        if b is not None and b[3] + n > len(b[0]):
+            self._flush_key(key)
+            b = None
+        if b is None:
+            cap = max(_FLUSH, n)
+            lengths = self.lengths is not None
+            b = self.bufs[key] = [np.empty(cap, dtype=np.intp), np.empty(cap) if lengths else None, None, 0]
+            b[2] = np.empty(cap) if lengths else None
+        i = b[3]
+        b[3] = i + n
+        if self.lengths is None:
+            return b[0][i : i + n], None, None
+        return b[0][i : i + n], b[1][i : i + n], b[2][i : i + n]
+
+    def _flush_key(self, key):
+        step, sign = key
+        idx, wr, wf, n = self.bufs.pop(key)
+        if n == 0:
+            return
+        m = self.size + 1  # the last slot collects padding elements
+        C = np.bincount(idx[:n], minlength=m)[: self.size]
+        _shift_add(self.counts, C, 0, sign)
+        _shift_add(self.counts, C, 1 - step, -sign)
         if self.lengths is not None:
-            b[1].append(wr)
-            b[2].append(wf)
-        b[3] += len(idx)
-        if b[3] > _FLUSH:
-            self._flush_key((step, sign))
+            Br = np.bincount(idx[:n], weights=wr[:n], minlength=m)[: self.size]
+            Bf = np.bincount(idx[:n], weights=wf[:n], minlength=m)[: self.size]
+            _shift_add(self.lengths, Br, 0, sign)
+            _shift_add(self.lengths, Bf, 1, sign)
+            _shift_add(self.lengths, Br, -step, -sign)
+            _shift_add(self.lengths, Bf, 1 - step, -sign)
 
     def direct(self, plus, minus, widx=None, wval=None):
         self.plus.append(plus)
@@ -85,24 +117,9 @@ class _Acc:
             self.widx.append(widx)
             self.wval.append(wval)
 
-    def _flush_key(self, key):
-        step, sign = key
-        idx_l, wr_l, wf_l, _ = self.buf.pop(key)
-        idx = np.concatenate(idx_l).astype(np.intp, copy=False)
-        m = self.size + 1  # the last slot collects padding elements
-        C = np.bincount(idx, minlength=m)[: self.size]
-        _shift_add(self.counts, C, 0, sign)
-        _shift_add(self.counts, C, 1 - step, -sign)
-        if self.lengths is not None:
-            Br = np.bincount(idx, weights=np.concatenate(wr_l), minlength=m)[: self.size]
-            Bf = np.bincount(idx, weights=np.concatenate(wf_l), minlength=m)[: self.size]
-            _shift_add(self.lengths, Br, 0, sign)
-            _shift_add(self.lengths, Bf, 1, sign)
-            _shift_add(self.lengths, Br, -step, -sign)
-            _shift_add(self.lengths, Bf, 1 - step, -sign)
-
-    def flush(self):
-        for key in list(self.buf):
+    def finish(self):
+        """Counts and lengths (or None) of this group in grid order (C order of grid.shape)."""
+        for key in list(self.bufs):
             self._flush_key(key)
         if self.plus:
             self.counts += np.bincount(np.concatenate(self.plus), minlength=self.size)
@@ -111,7 +128,16 @@ class _Acc:
                 self.lengths += np.bincount(
                     np.concatenate(self.widx), weights=np.concatenate(self.wval), minlength=self.size
                 )
-            self.plus, self.minus, self.widx, self.wval = [], [], [], []
+        out = []
+        for D in (self.counts, self.lengths):
+            if D is None:
+                out.append(None)
+                continue
+            g = np.cumsum(D.reshape(self.dims), axis=2)[:, :, :-1]
+            if self.neg:
+                g = g[:, :, ::-1]
+            out.append(g.transpose(self.perm))
+        return out
 
 
 def _chunks(n_sorted, budget):
@@ -143,67 +169,95 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     Per ray: ``n_ev`` crossings at σ = s1 + e·h (e < n_ev), where the other lateral
     coordinate is q = q1 + e·r; the flat index of the column after crossing e, in the
     slab ⌊σ⌋, is base + e·step_b + ⌊q⌋·step_o + ⌊σ⌋. ``sign`` −1 takes them back out.
+
+    Rays are ordered by (sign of step_b, event count) and taken about ``budget``
+    crossings at a time, laid out event-major (row e holds crossing e of every ray of
+    the chunk), so each numpy operation runs along the rays, in work arrays allocated
+    once. Both coordinates are shifted by ``tol``: a crossing is clear of the slab planes
+    and of the other axis' walls when the fractional parts of both shifted values are at
+    least 2·tol, and then their floors are the unshifted ones. Flat indices are formed in
+    float64, exactly (integers far below 2⁵³).
     """
     flagged = np.zeros(len(n_ev), dtype=bool)
     rows = np.flatnonzero((n_ev > 0) & ~skip)
     if len(rows) == 0:
         return flagged
-    cls = 2 * (step_b[rows] > 0) + (step_o[rows] > 0)
     nr = n_ev[rows]
+    pos = step_b[rows] > 0
     if int(nr.max()) < 4096:  # one int16 key: numpy's stable sort is then a radix sort
-        order = np.argsort((cls.astype(np.int16) << 12) | nr.astype(np.int16), kind="stable")
+        order = np.argsort((pos.astype(np.int16) << 12) | nr.astype(np.int16), kind="stable")
     else:
-        order = np.lexsort((nr, cls))
-    rows, cls = rows[order], cls[order]
-    nr = n_ev[rows]
-    cuts = np.flatnonzero(np.diff(cls)) + 1
-    segs = zip(np.concatenate(([0], cuts)), np.concatenate((cuts, [len(rows)])))
-    trash = acc.size
-    itype = np.int32 if acc.size < 2**31 - 1 else np.int64
-    for c0, c1 in segs:
-        sb, so = int(step_b[rows[c0]]), int(step_o[rows[c0]])
-        for i, j in _chunks(nr[c0:c1], budget):
-            sel = rows[c0 + i : c0 + j]
-            M = int(nr[c0 + j - 1])
-            ragged = int(nr[c0 + i]) != M
-            ef = np.arange(M, dtype=float)
-            sig = np.multiply.outer(h[sel], ef)
-            sig += s1[sel, None]
-            k = sig.astype(itype)  # int32 where it fits: casts and sums a third faster
-            f = sig - k
-            q = np.multiply.outer(r[sel], ef)
-            q += q1[sel, None]
-            jq = q.astype(itype)
+        order = np.lexsort((nr, pos))
+    rows, pos = rows[order], pos[order]
+    nr = nr[order]
+    cut = int(np.searchsorted(pos, True))  # False (step_b < 0) first
+    trash = float(acc.size)
+    two = 2.0 * tol
+    lengths = acc.lengths is not None
+    # Folding the column offsets into σ costs its fractional part some precision: five
+    # roundings of values below 2·size (the offsets, and σ itself, below size each), kept
+    # under tol / 16, so the test against 2·tol still leaves every accepted crossing more
+    # than tol from a plane. Path lengths need the fraction itself, so they never fold.
+    fuse = _FUSE and not lengths and 6.0 * 2.0 * acc.size * 2.0**-53 <= tol / 16
+    for c0, c1 in ((0, cut), (cut, len(rows))):
+        if c1 <= c0:
+            continue
+        seg, n_seg = rows[c0:c1], nr[c0:c1]
+        sb = int(step_b[seg[0]])  # one value per sign: the group's column stride
+        chunks = _chunks(n_seg, budget)
+        sizes = [(j - i) * int(n_seg[j - 1]) for i, j in chunks]
+        r_s, q1_s, so_s = r[seg], q1[seg] + tol, step_o[seg].astype(float)
+        if fuse:  # σ' = (s1 + tol + base) + e·(h + step_b): ⌊σ'⌋ is the flat index less ⌊q⌋·step_o
+            h_s, s1_s, base_s = h[seg] + sb, (s1[seg] + tol) + base[seg], None
+        else:
+            h_s, s1_s, base_s = h[seg], s1[seg] + tol, base[seg].astype(float)
+        w_s = w[seg] if lengths else None
+        e_all = np.arange(int(n_seg[-1]), dtype=float)
+        work = np.empty((4, max(sizes)))
+        for (i, j), nel in zip(chunks, sizes):
+            M = int(n_seg[j - 1])
+            sig, q, fl, flat = (work[k, :nel].reshape(M, j - i) for k in range(4))
+            e = e_all[:M]
+            np.einsum("i,j->ij", e, h_s[i:j], out=sig)
+            sig += s1_s[i:j]
+            np.floor(sig, out=fl)
+            sig -= fl  # frac(σ + tol)
+            np.einsum("i,j->ij", e, r_s[i:j], out=q)
+            q += q1_s[i:j]
+            np.floor(q, out=flat)
+            q -= flat  # frac(q + tol)
+            flat *= so_s[i:j]
+            flat += fl
+            if not fuse:
+                flat += base_s[i:j]
+                flat += (e * sb)[:, None]
+            ragged = int(n_seg[i]) != M
+            valid = e[:, None] < n_seg[i:j] if ragged else None
+            wrow = w_s[i:j] if lengths else None
             if sign > 0:
                 # A crossing near a slab plane, or near a wall of the other axis (a near-corner,
                 # or the box's side), is left to the exact walk.
-                q -= jq
-                bad = np.minimum(f, q) < tol
-                bad |= np.maximum(f, q) > 1.0 - tol
+                np.minimum(q, sig, out=q)
                 if ragged:
-                    valid = np.arange(M) < n_ev[sel, None]
-                    bad &= valid
-                rb = bad.any(axis=1)
-                if rb.any():
-                    flagged[sel[rb]] = True
+                    q[~valid] = 1.0
+                if q.min() < two:
+                    rb = q.min(axis=0) < two
+                    flagged[seg[i:j][rb]] = True
                     keep = ~rb
-                    sel, k, f, jq = sel[keep], k[keep], f[keep], jq[keep]
+                    flat, sig = flat[:, keep], sig[:, keep]
                     if ragged:
-                        valid = valid[keep]
-            elif ragged:
-                valid = np.arange(M) < n_ev[sel, None]
-            flat = jq * itype(so)
-            flat += k
-            flat += base[sel, None].astype(itype)
-            flat += np.arange(0, M * sb, sb, dtype=itype)[:M]
+                        valid = valid[:, keep]
+                    if lengths:
+                        wrow = wrow[keep]
             if ragged:
                 flat[~valid] = trash
-            wr = wf = None
-            if acc.lengths is not None:
-                wf = f * w[sel, None]
-                wr = w[sel, None] - wf
-                wr, wf = wr.ravel(), wf.ravel()
-            acc.crossings(sb, sign, flat.ravel(), wr, wf)
+            idx, wr, wf = acc.reserve(sb, sign, flat.size)
+            np.copyto(idx.reshape(flat.shape), flat, casting="unsafe")
+            if lengths:
+                wf = wf.reshape(flat.shape)
+                np.subtract(sig, tol, out=wf)  # the crossing's place in its slab, f
+                wf *= wrow
+                np.subtract(wrow, wf, out=wr.reshape(flat.shape))
     return flagged
 
 
@@ -216,9 +270,10 @@ def bin_rays(
     min_length: float = 1e-9,
     with_lengths: bool = True,
     tol: float = 1e-7,
-    budget: int = 1 << 17,
+    budget: int = 1 << 15,
     stats: dict | None = None,
     out=None,
+    ray_chunk: int = 1 << 15,
 ):
     """Counts (flat, int64) and path lengths (flat, float64, or None) of rays o + t·d, t ∈ [t0, t1].
 
@@ -226,7 +281,9 @@ def bin_rays(
     de-duplicates rays made of several pieces). Same result as summing
     ``traverse(origins, dirs, t0, t1, grid, min_length=min_length)``. ``stats``, if given,
     receives ``walked``: how many rays were left to that walk. ``out`` = (counts, lengths)
-    accumulates into those arrays (flat, grid.size) instead of new ones.
+    accumulates into those arrays (flat, grid.size) instead of new ones. Rays are set up
+    ``ray_chunk`` at a time (their per-ray arrays then stay in cache); the crossings of
+    all of them gather in each dominant-axis group's buffers.
     """
     o_all = np.asarray(origins, dtype=float)
     d_all = np.asarray(dirs, dtype=float)
@@ -237,48 +294,49 @@ def bin_rays(
         counts = np.zeros(grid.size, dtype=np.int64)
         plen = np.zeros(grid.size) if with_lengths else None
     n_all = len(o_all)
-    if n_all == 0:
-        return counts, plen
-    lo, cell = np.asarray(grid.lo, dtype=float), float(grid.cell)
-    t0_all = np.broadcast_to(np.asarray(t0, dtype=float), (n_all,))
-    t1_all = np.broadcast_to(np.asarray(t1, dtype=float), (n_all,))
-    ta_all, tb_all = clip_to_box(o_all, d_all, t0_all, t1_all, lo, grid.hi)
-    eps = max(min_length, 1e-12) * cell
-    live = np.flatnonzero(tb_all - ta_all > eps)
     if stats is not None:
         stats["walked"] = 0
-    if len(live) == 0:
+    if n_all == 0:
         return counts, plen
-    dom = np.argmax(np.abs(d_all[live]), axis=1)
-    walk = []
+    lo, hi, cell = np.asarray(grid.lo, dtype=float), grid.hi, float(grid.cell)
+    t0_all = np.broadcast_to(np.asarray(t0, dtype=float), (n_all,))
+    t1_all = np.broadcast_to(np.asarray(t1, dtype=float), (n_all,))
+    eps = max(min_length, 1e-12) * cell
+    groups, walk = {}, []
+    for start in range(0, n_all, ray_chunk):
+        sl = slice(start, min(start + ray_chunk, n_all))
+        o, d, t0c, t1c = o_all[sl], d_all[sl], t0_all[sl], t1_all[sl]
+        ta, tb = clip_to_box(o, d, t0c, t1c, lo, hi)
+        live = tb - ta > eps
+        ax, ay, az = np.abs(d[:, 0]), np.abs(d[:, 1]), np.abs(d[:, 2])
+        # The dominant axis (the first of equal ones, as argmax) and its direction.
+        key = np.where(ax >= np.maximum(ay, az), 0, np.where(ay >= az, 2, 4)).astype(np.int8)
+        key += (d[np.arange(len(d)), key // 2] < 0).view(np.int8)
+        key[~live] = -1
+        lo_k, hi_k = int(key.min()), int(key.max())
+        for k in range(max(lo_k, 0), hi_k + 1):
+            if lo_k == hi_k:
+                sel = None  # every ray of the chunk: no copies
+            else:
+                sel = np.flatnonzero(key == k)
+                if len(sel) == 0:
+                    continue
+            a, neg = k // 2, bool(k % 2)
+            acc = groups.get(k)
+            if acc is None:
+                acc = groups[k] = _Acc(shape, a, neg, with_lengths)
+            if sel is None:
+                left = _group(acc, o, d, ta, tb, lo, cell, shape, min_length, tol, budget)
+            else:
+                left = sel[_group(acc, o[sel], d[sel], ta[sel], tb[sel], lo, cell, shape, min_length, tol, budget)]
+            walk.append(start + left)
     c3 = counts.reshape(shape)
     p3 = plen.reshape(shape) if with_lengths else None
-    for a in range(3):
-        for neg in (False, True):
-            m = dom == a
-            m &= (d_all[live, a] < 0) == neg
-            sel = live[m]
-            if len(sel) == 0:
-                continue
-            left, gc, gl = _group(
-                o_all[sel],
-                d_all[sel],
-                ta_all[sel],
-                tb_all[sel],
-                lo,
-                cell,
-                shape,
-                a,
-                neg,
-                min_length,
-                with_lengths,
-                tol,
-                budget,
-            )
-            walk.append(sel[left])
-            c3 += gc
-            if with_lengths:
-                p3 += gl
+    for acc in groups.values():
+        gc, gl = acc.finish()
+        c3 += gc
+        if with_lengths:
+            p3 += gl
     walk = np.concatenate(walk) if walk else np.zeros(0, dtype=np.int64)
     if len(walk):
         for _, c, L in traverse(
@@ -293,43 +351,52 @@ def bin_rays(
     return counts, plen
 
 
-def _group(o, d, ta, tb, lo, cell, shape, a, neg, min_length, with_lengths, tol, budget):
-    """One dominant axis and direction: (indices left to the walk, counts, lengths) in grid order."""
+def _group(acc, o, d, ta, tb, lo, cell, shape, min_length, tol, budget):
+    """Events of rays of one dominant axis and direction into ``acc``; returns the indices left to the walk."""
+    a, neg = acc.a, acc.neg
+    with_lengths = acc.lengths is not None
     b, c = [x for x in range(3) if x != a]
     na, nb, nc = shape[a], shape[b], shape[c]
-    K1 = na + 1  # one spare slab: the −1 after a run that ends in the last slab
-    pin = (o + ta[:, None] * d - lo) / cell
-    pout = (o + tb[:, None] * d - lo) / cell
+    K1 = na + 1
+
+    def cells(x, t):  # coordinate x of o + t·d, in cells from the grid's corner
+        return (o[:, x] + t * d[:, x] - lo[x]) / cell
+
+    s_in, s_out = cells(a, ta), cells(a, tb)
     if neg:
-        s_in, s_out = na - pin[:, a], na - pout[:, a]
-    else:
-        s_in, s_out = pin[:, a], pout[:, a]
+        np.subtract(na, s_in, out=s_in)
+        np.subtract(na, s_out, out=s_out)
     np.clip(s_in, 0.0, na, out=s_in)
     np.clip(s_out, 0.0, na, out=s_out)
-    fb, fc = d[:, b] < 0, d[:, c] < 0
-    X_in = np.clip(np.where(fb, nb - pin[:, b], pin[:, b]), 0.0, nb)
-    X_out = np.clip(np.where(fb, nb - pout[:, b], pout[:, b]), 0.0, nb)
-    Y_in = np.clip(np.where(fc, nc - pin[:, c], pin[:, c]), 0.0, nc)
-    Y_out = np.clip(np.where(fc, nc - pout[:, c], pout[:, c]), 0.0, nc)
-    ad = np.abs(d)
-    da, gx, gy = ad[:, a], ad[:, b] / ad[:, a], ad[:, c] / ad[:, a]
+    db, dc = d[:, b], d[:, c]
+    fb, fc = db < 0, dc < 0
+
+    def lateral(x, t, flip, nv):  # flipped lateral coordinate, clipped to the box
+        v = cells(x, t)
+        np.subtract(nv, v, out=v, where=flip)
+        return np.clip(v, 0.0, nv, out=v)
+
+    X_in, X_out = lateral(b, ta, fb, nb), lateral(b, tb, fb, nb)
+    Y_in, Y_out = lateral(c, ta, fc, nc), lateral(c, tb, fc, nc)
+    da = np.abs(d[:, a])
+    gx, gy = np.abs(db) / da, np.abs(dc) / da
     w = cell / da
     fxi, fyi = np.floor(X_in).astype(np.int64), np.floor(Y_in).astype(np.int64)
     ix0, iy0 = np.minimum(fxi, nb - 1), np.minimum(fyi, nc - 1)
-    nx = np.where(gx > 0, np.maximum(0, np.minimum(np.ceil(X_out).astype(np.int64) - 1, nb - 1) - fxi), 0)
-    ny = np.where(gy > 0, np.maximum(0, np.minimum(np.ceil(Y_out).astype(np.int64) - 1, nc - 1) - fyi), 0)
+    movx, movy = gx > 0, gy > 0
+    nx = np.where(movx, np.maximum(0, np.minimum(np.ceil(X_out).astype(np.int64) - 1, nb - 1) - fxi), 0)
+    ny = np.where(movy, np.maximum(0, np.minimum(np.ceil(Y_out).astype(np.int64) - 1, nc - 1) - fyi), 0)
     # Flat index (in this group's (b, c, a-slab) layout) of a flipped column: base + x̃·sx + ỹ·sy.
     SXc = nc * K1
     sx = np.where(fb, -SXc, SXc)
     sy = np.where(fc, -K1, K1)
-    base = np.where(fb, (nb - 1) * SXc, 0) + np.where(fc, (nc - 1) * K1, 0)
-    size = nb * nc * K1
-    acc = _Acc(size, with_lengths)
+    base = np.where(fb, (nb - 1) * SXc, 0)
+    base += np.where(fc, (nc - 1) * K1, 0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        hx = np.where(gx > 0, 1.0 / gx, 0.0)
-        hy = np.where(gy > 0, 1.0 / gy, 0.0)
-        rx = np.where(gx > 0, gy / gx, 0.0)  # ΔY per x crossing
-        ry = np.where(gy > 0, gx / gy, 0.0)  # ΔX per y crossing
+        hx = np.where(movx, 1.0 / gx, 0.0)
+        hy = np.where(movy, 1.0 / gy, 0.0)
+        rx = np.where(movx, gy / gx, 0.0)  # ΔY per x crossing
+        ry = np.where(movy, gx / gy, 0.0)  # ΔX per y crossing
     mx1, my1 = fxi + 1, fyi + 1  # the first wall crossed along x, along y
     sx1 = s_in + (mx1 - X_in) * hx
     sy1 = s_in + (my1 - Y_in) * hy
@@ -338,24 +405,25 @@ def _group(o, d, ta, tb, lo, cell, shape, a, neg, min_length, with_lengths, tol,
     # Crossings too near the entry or the exit, and very short chords, go to the walk.
     n = len(o)
     skip = s_out - s_in < 4 * tol
+    hasx, hasy = nx > 0, ny > 0
     lastx = sx1 + (nx - 1) * hx
     lasty = sy1 + (ny - 1) * hy
-    skip |= (nx > 0) & ((sx1 - s_in < tol) | (s_out - lastx < tol))
-    skip |= (ny > 0) & ((sy1 - s_in < tol) | (s_out - lasty < tol))
+    skip |= hasx & ((sx1 - s_in < tol) | (s_out - lastx < tol))
+    skip |= hasy & ((sy1 - s_in < tol) | (s_out - lasty < tol))
     # Rays that need the walk's own arithmetic: a lateral slope so small that the rounding
     # of a coordinate (about eps_c cells) moves a crossing by more than tol, or an entry or
     # exit within tol of an inner wall that the ray moves across, however slowly.
     eps_c = 2e-15 * max(shape)
-    skip |= (nx > 0) & (eps_c * np.maximum(hx, np.maximum(rx, 1.0)) > tol / 8)
-    skip |= (ny > 0) & (eps_c * np.maximum(hy, np.maximum(ry, 1.0)) > tol / 8)
-    for v, g_, nv in ((X_in, gx, nb), (X_out, gx, nb), (Y_in, gy, nc), (Y_out, gy, nc)):
-        skip |= (g_ > 0) & (v > 0.5) & (v < nv - 0.5) & (np.abs(v - np.round(v)) < tol)
+    skip |= hasx & (eps_c * np.maximum(hx, np.maximum(rx, 1.0)) > tol / 8)
+    skip |= hasy & (eps_c * np.maximum(hy, np.maximum(ry, 1.0)) > tol / 8)
+    for v, mov, nv in ((X_in, movx, nb), (X_out, movx, nb), (Y_in, movy, nc), (Y_out, movy, nc)):
+        skip |= mov & (v > 0.5) & (v < nv - 0.5) & (np.abs(v - np.round(v)) < tol)
     bx = base + mx1 * sx
     by = base + my1 * sy
     fl_x = _pass(acc, nx, sx1, hx, qx1, rx, bx, sx, sy, w, tol, 1, skip, budget)
     skip |= fl_x
     fl_y = _pass(acc, ny, sy1, hy, qy1, ry, by, sy, sx, w, tol, 1, skip, budget)
-    late = fl_y & (nx > 0)
+    late = fl_y & hasx
     if late.any():  # flagged by y after x already counted them: take those x events back out
         _pass(acc, np.where(late, nx, 0), sx1, hx, qx1, rx, bx, sx, sy, w, tol, -1, np.zeros(n, bool), budget)
     skip |= fl_y
@@ -374,16 +442,4 @@ def _group(o, d, ta, tb, lo, cell, shape, a, neg, min_length, with_lengths, tol,
         wi = np.concatenate([i0, i0 + 1, i1, i1 + 1])
         wv = np.concatenate([(w - fi)[ok], fi[ok], -(w - fo)[ok], -fo[ok]])
     acc.direct((col0 + k_a)[ok], (col1 + k_b)[ok], wi, wv)
-    acc.flush()
-    perm = np.argsort([b, c, a])
-    gc = np.cumsum(acc.counts.reshape(nb, nc, K1), axis=2)[:, :, :na]
-    if neg:
-        gc = gc[:, :, ::-1]
-    gc = gc.transpose(perm)
-    gl = None
-    if with_lengths:
-        gl = np.cumsum(acc.lengths.reshape(nb, nc, K1), axis=2)[:, :, :na]
-        if neg:
-            gl = gl[:, :, ::-1]
-        gl = gl.transpose(perm)
-    return np.flatnonzero(skip), gc, gl
+    return np.flatnonzero(skip)

@@ -58,6 +58,26 @@ def test_random_rays_match_the_walk(seed):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(runs, "_SLACK", 1.6)
         assert_same(o, d, t0, t1, grid, budget=512)
+    assert_counts_same(o, d, t0, t1, grid)
+
+
+def assert_counts_same(o, d, t0, t1, grid):
+    """Counts alone (the operator's path: column offsets folded into σ) against the walk,
+    also unfolded, in small ray chunks, small event chunks and small crossing buffers."""
+    c_ref, _ = reference(o, d, t0, t1, grid)
+    c, length = bin_rays(o, d, t0, t1, grid, with_lengths=False)
+    assert length is None
+    np.testing.assert_array_equal(c, c_ref)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runs, "_FLUSH", 100)
+        mp.setattr(runs, "_SLACK", 1.6)
+        c, _ = bin_rays(o, d, t0, t1, grid, with_lengths=False, budget=64, ray_chunk=257)
+        np.testing.assert_array_equal(c, c_ref)
+        mp.setattr(runs, "_FUSE", False)
+        c, _ = bin_rays(o, d, t0, t1, grid, with_lengths=False, budget=64, ray_chunk=257)
+        np.testing.assert_array_equal(c, c_ref)
+        c, length = bin_rays(o, d, t0, t1, grid, budget=100, ray_chunk=1000)
+        np.testing.assert_array_equal(c, c_ref)
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -78,6 +98,7 @@ def test_degenerate_rays_match_the_walk(seed):
         rng.random(n) < 0.5, np.inf, rng.integers(0, 12, n) * grid.cell * rng.choice([1, 0.5, 2**0.5, 3**0.5], n)
     )
     assert_same(o, d, 0.0, t1, grid)
+    assert_counts_same(o, d, 0.0, t1, grid)
 
 
 def test_hand_made_cases():
@@ -103,6 +124,25 @@ def test_hand_made_cases():
     np.testing.assert_allclose(length[np.flatnonzero(c)], np.sqrt(2))
 
 
+def test_a_hand_walked_ray_and_its_mirror_image():
+    """x = 0.3 + z/4, y = 0.2 + z/2 through a 4×4×8 grid: y walls at z = 1.6, 3.6, 5.6 (exit at
+    7.6), x walls at z = 2.8, 6.8, so 13 cells; the ray reversed through the mirrored grid
+    position (every axis flipped) visits the mirrored cells."""
+    g = GridSpec(np.zeros(3), 1.0, (4, 4, 8))
+    cells = [(0, 0, 0), (0, 0, 1), (0, 1, 1), (0, 1, 2), (1, 1, 2), (1, 1, 3), (1, 2, 3), (1, 2, 4), (1, 2, 5)]
+    cells += [(1, 3, 5), (1, 3, 6), (2, 3, 6), (2, 3, 7)]
+    o = np.array([[0.3, 0.2, 0.0], [4 - 0.3, 4 - 0.2, 8.0]])
+    d = unit([[0.25, 0.5, 1.0], [-0.25, -0.5, -1.0]])
+    for k, want in enumerate([cells, [(3 - x, 3 - y, 7 - z) for x, y, z in cells]]):
+        expected = sorted(np.ravel_multi_index(c, g.shape) for c in want)
+        for kw in ({}, {"with_lengths": False}):
+            c, _ = bin_rays(o[k : k + 1], d[k : k + 1], 0.0, np.inf, g, **kw)
+            assert sorted(np.flatnonzero(c).tolist()) == expected and c.max() == 1
+    c, length = bin_rays(o, d, 0.0, np.inf, g)
+    assert c.sum() == 26 and c.max() == 1
+    np.testing.assert_allclose(length.sum(), 2 * 7.6 * np.linalg.norm([0.25, 0.5, 1.0]))
+
+
 def test_a_focal_region_matches_the_walk_and_the_density_grid():
     s = MirrorSurface("SPHERICAL", 2.0, 1.0)
     rays = make_rays(aperture_for_surface(s), [Source(20000)], "RANDOM", 3)
@@ -111,6 +151,7 @@ def test_a_focal_region_matches_the_walk_and_the_density_grid():
     grid = make_grid(lo, hi, 48)
     v = rec.valid
     counts = assert_same(rec.hit[v], rec.direction[v], 0.0, np.inf, grid)
+    assert_counts_same(rec.hit[v], rec.direction[v], 0.0, np.inf, grid)
     dg = density_grid(rec, grid)
     np.testing.assert_array_equal(dg.counts.ravel(), counts)
     eager = density_grid(rec, grid, path_lengths=True)
