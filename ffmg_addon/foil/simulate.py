@@ -456,9 +456,14 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
     rates_free = rates[free]
     omega_max = float(rates_free.max()) if rates_free.size else 0.0
     dt = params.dt
+    # Local time steps: each vertex steps by its own dt_i ≤ 1.8/ω_i, for pressure and elasticity
+    # alike. A per-vertex time step (like per-vertex damping) leaves the fixed points of
+    # 0 = f_elastic + f_pressure − c du/dt unchanged; clamping only the elastic part would not:
+    # its fixed point needs f_elastic = −(dt/dt_i)·f_pressure, and the soft foil would collapse
+    # into spikes toward the centre wherever the clamp acts.
     dt_el = np.minimum(dt, 1.8 / np.maximum(rates, 1e-300))
     if omega_max > 0 and dt >= 2.0 / omega_max:
-        _warn(state, "dt exceeds the CFL bound 2/ω_max for some vertices; their elastic step was clamped")
+        _warn(state, "dt exceeds the CFL bound 2/ω_max for some vertices; their time step was clamped")
     mob = work.update_mobility(state, params.distance_factor_strength)
     vel_p = f_pr / c[:, None]
     vel_e = f_el / c[:, None]
@@ -468,7 +473,7 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
         if top > 0:
             dt = float(np.clip(params.m_tol / top, 0.25 * params.dt, 4.0 * params.dt))
             dt_el = np.minimum(dt, dt_el)
-    d = params.damping_factor * (dt * vel_p + dt_el[:, None] * vel_e) * mob[:, None]
+    d = params.damping_factor * dt_el[:, None] * (vel_p + vel_e) * mob[:, None]
     d[~free] = 0.0
     # ---- smoothing (Step 4), folded into the proposed move
     if params.smoothing_iterations > 0 and params.smoothing_tol > 0:

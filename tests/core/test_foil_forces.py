@@ -126,3 +126,44 @@ def test_cfl_gershgorin_bounds_the_spectrum(seed):
         fm, _ = forces.elastic_forces(x - dx.reshape(4, 3), e, rest, S, k, ms, sf)
         J[:, j] = (fp - fm).ravel() / (2 * h)
     assert np.allclose(-J, K, atol=1e-6)
+
+
+@pytest.mark.parametrize("stiffness", [3.0, 10.0])
+def test_clamped_time_step_converges_to_force_balance(stiffness):
+    """Paper eq. (dynamicElastPress): at rest (du/dt = 0) the foil is where f_elastic + f_pressure
+    = 0. With dt far past the CFL bound the step is clamped, and a converged foil must still be at
+    that balance. The forces are recomputed here from the final positions by the hand-checked
+    functions above. A clamp of the elastic part alone would stop where f_elastic ≈ −(dt/dt_i)·
+    f_pressure: a residual many times the pressure."""
+    from ffmg_addon.foil import FoilParams, start, step
+
+    pts = np.concatenate([np.eye(3), -np.eye(3)])  # an octahedron: its hull, nothing inside
+    p = FoilParams(
+        subdivision_level=2,
+        stiffness=stiffness,
+        pr_in=0.9,
+        apply_snapping=False,
+        refine_contact=False,
+        smoothing_iterations=0,
+        deformation_tolerance=1e-10,
+        deformation_max_iterations=5000,
+    )
+    st = start(pts, p)
+    step(st, pts, p)
+    assert st.converged
+    assert any("CFL" in w for w in st.warnings)  # the clamp acted
+    x, f = st.vertices, st.faces
+    e = _edges(f, len(x))
+    f_el, _ = forces.elastic_forces(
+        x, e, st.rest, forces.edge_incidence(e, len(x)), stiffness, p.max_strain, p.strain_factor
+    )
+    pressure = (p.pr_in - p.pr_out) * p.pressure_scaling_factor
+    f_pr = forces.pressure_forces(x, f, forces.face_incidence(f, len(x)), pressure, "GLOBAL_COM", np.zeros(3))
+    free = ~st.fixed
+    assert free.sum() > 30
+    residual = np.linalg.norm((f_el + f_pr)[free], axis=1).max()
+    assert residual < 1e-5 * np.linalg.norm(f_pr[free], axis=1).max()
+    # and the foil did contract: free vertices well inside the octahedron |x|₁ ≤ 1, short of c
+    l1 = np.abs(x[free]).sum(axis=1)
+    assert l1.max() < 0.99 and l1.mean() < 0.9
+    assert np.linalg.norm(x[free], axis=1).min() > 0.2
