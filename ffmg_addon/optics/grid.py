@@ -70,54 +70,75 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
     if not v.any():
         raise OpticsError("No ray hit the mirror, so there is no focal region to grid")
     src_all = np.asarray(records.source)
+    hit, direction = records.hit, records.direction
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     scales = []
 
-    def grow(p):
-        if len(p):
-            np.minimum(lo, p.min(axis=0), out=lo)
-            np.maximum(hi, p.max(axis=0), out=hi)
+    def grow(hs, ds, t, where=True):  # the points hs + t·ds (where ``where``), a coordinate at a time
+        for k in range(3):
+            p = hs[:, k] + t * ds[:, k]
+            lo[k] = min(lo[k], p.min(initial=np.inf, where=where))
+            hi[k] = max(hi[k], p.max(initial=-np.inf, where=where))
 
+    s_min, s_max = int(src_all.min()), int(src_all.max())
+    every = bool(v.all())
     # Chunks of BOUNDS_CHUNK rays keep the working memory bounded; up to that many rays per
-    # source the sums are formed exactly as in one piece.
-    for s in np.unique(src_all[v]):
-        idx = np.flatnonzero(v & (src_all == s))
-        parts = [idx[i : i + BOUNDS_CHUNK] for i in range(0, len(idx), BOUNDS_CHUNK)]
+    # source the sums are formed exactly as in one piece. All rays in one piece: no copies.
+    for s in [s_min] if s_min == s_max else np.unique(src_all[v]):
+        if every and s_min == s_max and len(v) <= BOUNDS_CHUNK:
+            count, parts = len(v), [slice(None)]
+        else:
+            idx = np.flatnonzero(v & (src_all == s))
+            count = len(idx)
+            parts = [idx[i : i + BOUNDS_CHUNK] for i in range(0, count, BOUNDS_CHUNK)]
         # Σ (I − d dᵀ) P = Σ (I − d dᵀ) h
-        M, b, dsum = len(idx) * np.eye(3), np.zeros(3), np.zeros(3)
+        M, b, dsum = count * np.eye(3), np.zeros(3), np.zeros(3)
         for part in parts:
-            hs, ds = records.hit[part], records.direction[part]
+            hs, ds = hit[part], direction[part]
             M = M - ds.T @ ds
-            b = b + hs.sum(axis=0) - ds.T @ np.einsum("ij,ij->i", ds, hs)
-            dsum = dsum + ds.sum(axis=0)
+            # np.einsum("ij->j", x) sums the rows in the same order as x.sum(axis=0), 4× faster.
+            b = b + np.einsum("ij->j", hs) - ds.T @ np.einsum("ij,ij->i", ds, hs)
+            dsum = dsum + np.einsum("ij->j", ds)
         try:
             P = np.linalg.solve(M, b)
         except np.linalg.LinAlgError:
-            P = sum(records.hit[part].sum(axis=0) for part in parts) / len(idx)
-        a = dsum / len(idx)
+            P = sum(hit[part].sum(axis=0) for part in parts) / count
+        a = dsum / count
         along = np.linalg.norm(a) > 1e-9
         if along:
             a = a / np.linalg.norm(a)
-        norms, dmax = [], 0.0
+        norms, dmax, kept = [], 0.0, None
         for part in parts:
-            hs, ds = records.hit[part], records.direction[part]
+            hs, ds = hit[part], direction[part]
             w0 = hs - P
-            t = np.maximum(0.0, -np.einsum("ij,ij->i", w0, ds))
-            grow(hs + t[:, None] * ds)
-            norms.append(np.linalg.norm(w0, axis=1))
+            dd = np.einsum("ij,ij->i", w0, ds)
+            grow(hs, ds, np.maximum(0.0, -dd))
+            norms.append(np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2))  # = np.linalg.norm(w0, axis=1)
             if along:
-                dmax = max(dmax, float((1 - (ds @ a) ** 2).max()))
+                ba = ds @ a
+                denom = 1 - ba**2  # sin² of the angle to the line
+                dmax = max(dmax, float(denom.max()))
+                if len(parts) == 1:
+                    kept = (w0, dd, ba, denom)
         if along:
             for part in parts:
-                hs, ds = records.hit[part], records.direction[part]
-                w0 = hs - P
-                ba, dd, e = ds @ a, np.einsum("ij,ij->i", ds, w0), w0 @ a
-                denom = 1 - ba**2  # sin² of the angle to the line
+                hs, ds = hit[part], direction[part]
+                if kept is not None:
+                    w0, dd, ba, denom = kept
+                else:
+                    w0 = hs - P
+                    ba, dd = ds @ a, np.einsum("ij,ij->i", ds, w0)
+                    denom = 1 - ba**2
+                e = w0 @ a
                 # Rays nearly parallel to the line have no well-defined closest approach to it.
                 steep = denom > max(1e-12, 0.01 * dmax)
-                tl = (ba[steep] * e[steep] - dd[steep]) / denom[steep]
-                grow(hs[steep] + np.maximum(tl, 0.0)[:, None] * ds[steep])
-        scales.append(np.median(np.concatenate(norms)))
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    tl = ba * e
+                    tl -= dd
+                    tl /= denom
+                    np.maximum(tl, 0.0, out=tl)
+                    grow(hs, ds, tl, True if steep.all() else steep)
+        scales.append(np.median(norms[0] if len(norms) == 1 else np.concatenate(norms)))
     centre, half = (lo + hi) / 2, (hi - lo) / 2
     half = np.maximum(half, 0.01 * float(np.median(scales)))
     half = half * (1 + 2 * padding)

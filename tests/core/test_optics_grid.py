@@ -169,3 +169,44 @@ def test_an_entry_rounded_across_a_wall_does_not_walk_backwards():
     _, c, L = next(traverse(o, d, 0.0, np.inf, g))
     assert [np.unravel_index(x, g.shape)[:2] for x in c] == [(1, 1), (1, 2), (1, 3)][: len(c)]
     assert L.sum() == pytest.approx(2 / d[0, 2] - 1 / d[0, 2], abs=1e-9)
+
+
+def reference_bounds(rec, padding):
+    """convergence_bounds written out ray by ray (its docstring, independently)."""
+    lo, hi, scales = np.full(3, np.inf), np.full(3, -np.inf), []
+    for s in sorted(set(rec.source[rec.valid].tolist())):
+        sel = [i for i in range(len(rec)) if rec.valid[i] and rec.source[i] == s]
+        H, D = rec.hit[sel], rec.direction[sel]
+        M = sum(np.eye(3) - np.outer(d, d) for d in D)
+        P = np.linalg.solve(M, sum((np.eye(3) - np.outer(d, d)) @ h for h, d in zip(H, D)))
+        a = D.mean(axis=0)
+        a /= np.linalg.norm(a)
+        pts = [h + max(0.0, -(h - P) @ d) * d for h, d in zip(H, D)]
+        sin2 = [1 - (d @ a) ** 2 for d in D]
+        for h, d, s2 in zip(H, D, sin2):
+            if s2 > max(1e-12, 0.01 * max(sin2)):  # the closest approach to the line P + u·a
+                w = h - P
+                pts.append(h + max(0.0, ((d @ a) * (w @ a) - d @ w) / s2) * d)
+        lo, hi = np.minimum(lo, np.min(pts, axis=0)), np.maximum(hi, np.max(pts, axis=0))
+        scales.append(np.median([np.linalg.norm(h - P) for h in H]))
+    c, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 0.01 * np.median(scales))
+    return c - half * (1 + 2 * padding), c + half * (1 + 2 * padding)
+
+
+@pytest.mark.parametrize("chunk", [None, 97])
+def test_convergence_bounds_match_a_ray_by_ray_reference(chunk, monkeypatch):
+    from ffmg_addon.optics import grid as grid_mod
+
+    if chunk:
+        monkeypatch.setattr(grid_mod, "BOUNDS_CHUNK", chunk)
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    one = make_rays(aperture_for_surface(s), [Source(400)], "RANDOM", 1)
+    many = make_rays(aperture_for_surface(s), [Source(300), Source(150, 4.0, 30.0), Source(120, 9.0, 200.0)], "RANDOM")
+    for rays, drop in ((one, False), (many, False), (many, True)):
+        rec = RayRecords.from_trace(rays.origins, rays.source, trace_surface(s, rays.origins, rays.directions))
+        if drop:
+            rec.valid[::5] = False
+        lo, hi = convergence_bounds(rec, 0.1)
+        want_lo, want_hi = reference_bounds(rec, 0.1)
+        np.testing.assert_allclose(lo, want_lo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(hi, want_hi, rtol=0, atol=1e-12)
