@@ -5,6 +5,8 @@ Everything here is vectorized numpy; nothing loops over vertices or faces in Pyt
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import ConvexHull, cKDTree
@@ -26,6 +28,8 @@ FLAT_RATIO = 1e-3
 # (normalised units) of flat leaves the surface where it was.
 FLIP_FLAT_REL = 1e-3
 FLIP_ON_TOL = 1e-10
+# (tetrahedron, point) pairs tested at once when a flip is checked against the cloud (~200 MB).
+PAIR_CHUNK = 1 << 20
 # Caps the flips cannot remove (points next to the hull would end up outside) have their long
 # edge split at a vertex lifted TENT_HEIGHT x the cap's shorter edge off it.
 TENT_CAP_ANGLE = np.radians(1.0)
@@ -231,38 +235,63 @@ def _half_edge_pairs(faces: np.ndarray, n_vertices: int):
 
 def _points_unsafe_in_tetra(points_tree, points, tets, new_faces, on_tol):
     """Bool (N,): some point lies in the closed tetrahedron tets[i] (4×3) farther than on_tol
-    from both new faces new_faces[i] (2×3×3): removing the tetrahedron would leave it outside."""
+    from both new faces new_faces[i] (2×3×3): removing the tetrahedron would leave it outside.
+
+    A flat tetrahedron's bounding ball can hold most of a large cloud, so the (tetrahedron,
+    point) pairs are counted first and tested in chunks of at most PAIR_CHUNK pairs."""
     n = len(tets)
     bad = np.zeros(n, bool)
     if n == 0 or points_tree is None:
         return bad
     centre = tets.mean(axis=1)
-    radius = np.linalg.norm(tets - centre[:, None, :], axis=2).max(axis=1)
-    hits = points_tree.query_ball_point(centre, radius * (1 + 1e-9) + on_tol)
-    lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=n)
+    radius = np.linalg.norm(tets - centre[:, None, :], axis=2).max(axis=1) * (1 + 1e-9) + on_tol
+    lens = np.asarray(points_tree.query_ball_point(centre, radius, return_length=True), dtype=np.int64)
     if lens.sum() == 0:
         return bad
-    ti = np.repeat(np.arange(n), lens)
-    pi = np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(lens.sum()))
+    ends = np.cumsum(lens)
+    start = 0
+    while start < n:
+        done = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, done + PAIR_CHUNK, side="right")))
+        rows = np.arange(start, min(stop, n))
+        start = rows[-1] + 1
+        m = int(lens[rows].sum())
+        if m == 0:
+            continue
+        hits = points_tree.query_ball_point(centre[rows], radius[rows], return_sorted=False)
+        pi = np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64, count=m)
+        ti = np.repeat(rows, lens[rows])
+        bad[_unsafe_pairs(tets, new_faces, points, ti, pi, on_tol)] = True
+    return bad
+
+
+def _unsafe_pairs(tets, new_faces, points, ti, pi, on_tol):
+    """The tetrahedra ti[j] that hold point pi[j] farther than on_tol from both new faces."""
+    # a cheap slab test first: a point in a (flat) tetrahedron lies between its corners' extreme
+    # offsets along the normal of one of its faces
+    n = np.cross(tets[:, 1] - tets[:, 0], tets[:, 2] - tets[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    h = np.einsum("tkj,tj->tk", tets, n)
+    slack = 1e-9 * (1.0 + np.abs(h).max(axis=1))
+    hp = np.einsum("pj,pj->p", points[pi], n[ti])
+    near = (hp >= h[ti].min(axis=1) - slack[ti]) & (hp <= h[ti].max(axis=1) + slack[ti])
+    ti, pi = ti[near], pi[near]
     t, p = tets[ti], points[pi]
     L = np.abs(t - p[:, None, :]).max(axis=(1, 2))
     tol = 1e-12 * L**3
-    s = []
+    s = np.empty((len(ti), 4))
     for k in range(4):  # signed volume with corner k replaced by the point
         q = t.copy()
         q[:, k] = p
-        s.append(np.einsum("ni,ni->n", q[:, 1] - q[:, 0], np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])))
-    s = np.stack(s, axis=1)
+        s[:, k] = np.einsum("ni,ni->n", q[:, 1] - q[:, 0], np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0]))
     inside = np.all(s >= -tol[:, None], axis=1) | np.all(s <= tol[:, None], axis=1)
     if not inside.any():
-        return bad
+        return ti[:0]
     ti, p = ti[inside], p[inside]
     f = new_faces[ti]
     d1, _ = point_triangle_distance(p, f[:, 0, 0], f[:, 0, 1], f[:, 0, 2])
     d2, _ = point_triangle_distance(p, f[:, 1, 0], f[:, 1, 1], f[:, 1, 2])
-    off = np.minimum(d1, d2) > on_tol
-    bad[ti[off]] = True
-    return bad
+    return ti[np.minimum(d1, d2) > on_tol]
 
 
 def improve_flat_triangulation(

@@ -151,3 +151,43 @@ def test_refinement_flips_never_lower_the_smallest_angle():
         assert is_closed_manifold(f1) and is_consistently_oriented(f1)
         assert volume(a1, f1) == pytest.approx(volume(x, faces))
         assert _corner_min_deg(a1, f1) >= _corner_min_deg(a0, f0)
+
+
+@pytest.mark.parametrize("chunk", [7, 1 << 20])
+def test_points_unsafe_in_tetra_matches_brute_force(monkeypatch, chunk):
+    """The flip check against the cloud (chunked pairs, slab prefilter) against barycentric
+    coordinates solved per pair: a tetrahedron is unsafe iff some point is in it (all four
+    coordinates ≥ 0) farther than on_tol from both new faces."""
+    from scipy.spatial import cKDTree
+
+    from ffmg_addon.geometry.closest import point_triangle_distance
+
+    monkeypatch.setattr(fm, "PAIR_CHUNK", chunk)
+    rng = np.random.default_rng(5)
+    m = 40
+    base = rng.uniform(-1, 1, (m, 3, 3))
+    # flat tetrahedra (a flip's thin wedge) and fat ones
+    lift = np.where(np.arange(m) % 2 == 0, 1e-3, 0.5)[:, None] * rng.normal(size=(m, 3))
+    apex = base.mean(axis=1) + lift
+    tets = np.concatenate([base, apex[:, None]], axis=1)
+    new_faces = np.stack([tets[:, [0, 1, 3]], tets[:, [1, 2, 3]]], axis=1)
+    # points: random, and some placed inside each tetrahedron, near and far from the new faces
+    w = rng.dirichlet(np.ones(4), size=(m, 3))
+    inner = np.einsum("tsk,tkj->tsj", w, tets).reshape(-1, 3)
+    pts = np.concatenate([rng.uniform(-1, 1, (400, 3)), inner])
+    on_tol = 1e-4
+    got = fm._points_unsafe_in_tetra(cKDTree(pts), pts, tets, new_faces, on_tol)
+    want = np.zeros(m, bool)
+    for i in range(m):
+        M = np.vstack([tets[i].T, np.ones(4)])
+        bary = np.linalg.solve(M, np.vstack([pts.T, np.ones(len(pts))]))
+        inside = np.flatnonzero((bary >= -1e-12).all(axis=0))
+        if len(inside) == 0:
+            continue
+        p = pts[inside]
+        f = new_faces[i]
+        d1, _ = point_triangle_distance(p, *[np.broadcast_to(f[0, k], p.shape) for k in range(3)])
+        d2, _ = point_triangle_distance(p, *[np.broadcast_to(f[1, k], p.shape) for k in range(3)])
+        want[i] = (np.minimum(d1, d2) > on_tol).any()
+    assert want.any() and not want.all()
+    assert np.array_equal(got, want)
