@@ -34,10 +34,20 @@ import numpy as np
 from .errors import OpticsError
 
 
+def row_norms(v: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of an N×3 array: np.linalg.norm(v, axis=1), bit for bit, faster."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    out = x * x
+    out += y * y
+    out += z * z
+    return np.sqrt(out, out=out)
+
+
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
     """d − 2 (d·n) n, row by row, renormalised against round-off."""
     r = d - 2.0 * np.einsum("ij,ij->i", d, n)[:, None] * n
-    return r / np.linalg.norm(r, axis=1, keepdims=True)
+    r /= row_norms(r)[:, None]
+    return r
 
 
 def _kappa(surface) -> float:
@@ -59,6 +69,8 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min: float = 0.
     A = d[:, 0] ** 2 + my * d[:, 1] ** 2 + kap * d[:, 2] ** 2
     B = o[:, 0] * d[:, 0] + my * o[:, 1] * d[:, 1] + (kap * o[:, 2] - R) * d[:, 2]
     C = o[:, 0] ** 2 + my * o[:, 1] ** 2 - 2 * R * o[:, 2] + kap * o[:, 2] ** 2
+    if on_surface is not None and not on_surface.any():
+        on_surface = None  # incoming rays: nothing starts on the mirror
     if on_surface is not None:
         C = np.where(on_surface, 0.0, C)
     disc = B * B - A * C
@@ -80,8 +92,11 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min: float = 0.
         ok &= surface.inside_aperture(p[:, 0], p[:, 1])
         best = np.where(ok & (t < best), t, best)
     hit = o + np.where(np.isfinite(best), best, 0.0)[:, None] * d
-    n = np.stack([-hit[:, 0], -my * hit[:, 1], R - kap * hit[:, 2]], axis=1)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.empty_like(hit)
+    np.negative(hit[:, 0], out=n[:, 0])
+    np.multiply(-my, hit[:, 1], out=n[:, 1])
+    np.subtract(R, kap * hit[:, 2], out=n[:, 2])
+    n /= row_norms(n)[:, None]
     return best, hit, n
 
 
@@ -114,7 +129,7 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
         raise OpticsError(f"max_bounces must be at least 1, got {max_bounces}")
     o = np.array(origins, dtype=float)
     d = np.array(dirs, dtype=float)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d /= row_norms(d)[:, None]
     n_rays = len(o)
     path = np.full((n_rays, max_bounces, 3), np.nan)
     bounces = np.zeros(n_rays, dtype=np.int64)
@@ -143,6 +158,17 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
         if b == max_bounces:
             truncated[active[got]] = True
             break
+        if b == 0 and got.all():  # every ray hits: whole arrays, no gathers or scatters
+            path[:, 0] = hit
+            bounces += 1
+            new_d = reflect(cur_d, nrm)
+            final_d[:] = new_d
+            segment[:] = seg
+            first_normal[:] = nrm
+            cur_o, cur_d = hit, new_d
+            on_surface = np.ones(n_rays, dtype=bool)
+            last = face
+            continue
         idx = active[got]
         path[idx, b] = hit[got]
         bounces[idx] += 1
@@ -156,9 +182,12 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
         on_surface = np.ones(len(idx), dtype=bool)
         last = face[got]
     valid = bounces > 0
-    last_hit = np.full((n_rays, 3), np.nan)
-    if valid.any():
-        last_hit[valid] = path[valid, bounces[valid] - 1]
+    if n_rays and bounces.min() == bounces.max() == 1:
+        last_hit = path[:, 0].copy()
+    else:
+        last_hit = np.full((n_rays, 3), np.nan)
+        if valid.any():
+            last_hit[valid] = path[valid, bounces[valid] - 1]
     return TraceResult(valid, last_hit, final_d, bounces, segment, path, first_normal, truncated)
 
 
@@ -200,6 +229,9 @@ def surface_intersector(surface, segment_of=None):
         test = np.arange(n_rays)
         if on_surface.any():
             test = np.flatnonzero(~(on_surface & cannot_return(surface, o, d)))
+            if len(test) == 0:  # every ray leaves for good: no hits, nothing to compute
+                nothing = np.zeros(n_rays, dtype=np.int64)
+                return np.full(n_rays, np.inf), o, np.full((n_rays, 3), np.nan), nothing, nothing
         t = np.full(n_rays, np.inf)
         hit = np.array(o, dtype=float)
         n = np.full((n_rays, 3), np.nan)

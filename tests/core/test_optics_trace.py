@@ -250,3 +250,31 @@ def test_skipping_rays_that_cannot_return_changes_nothing(surface):
     if surface.radius_of_curvature == 2.0:
         v = a.valid & (rays.source == 0)
         assert cannot_return(surface, a.first_hit[v], a.direction[v]).all()
+
+
+@pytest.mark.parametrize("shape", ["SPHERICAL", "PARABOLIC", "CYLINDRICAL"])
+def test_a_beam_that_all_hits_traces_as_it_does_beside_a_miss(shape):
+    """When every ray hits, trace() works on whole arrays (no gathers); the rays must come
+    out bit for bit as when one ray of the batch misses (the gathering path), and the
+    sphere's reflected directions match the closed form (−sin 2θ, 0, cos 2θ) in each ray's plane."""
+    from ffmg_addon.optics.trace import row_norms
+
+    s = MirrorSurface(shape, R, 1.0)
+    rays = make_rays(aperture_for_surface(s), [Source(3000)], "RANDOM", 4)
+    full = trace_surface(s, rays.origins, rays.directions)
+    assert full.valid.all() and (full.bounces == 1).all()
+    o = np.vstack([rays.origins, [[5.0, 5.0, 1.0]]])  # far outside the aperture: a miss
+    d = np.vstack([rays.directions, [[0.0, 0.0, -1.0]]])
+    mixed = trace_surface(s, o, d)
+    assert not mixed.valid[-1]
+    for field in ("valid", "bounces", "truncated", "segment", "path", "hit", "direction", "first_normal"):
+        np.testing.assert_array_equal(getattr(full, field), getattr(mixed, field)[:-1])
+    if shape == "SPHERICAL":
+        rho = np.hypot(rays.origins[:, 0], rays.origins[:, 1])
+        sin_t = rho / R
+        cos_t = np.sqrt(1 - sin_t**2)
+        radial = -2 * sin_t * cos_t  # along the outward radial unit vector
+        want = np.column_stack([radial * rays.origins[:, 0] / rho, radial * rays.origins[:, 1] / rho, 1 - 2 * sin_t**2])
+        np.testing.assert_allclose(full.direction, want, atol=1e-12)
+    v = np.random.default_rng(0).normal(size=(1000, 3))
+    np.testing.assert_array_equal(row_norms(v), np.linalg.norm(v, axis=1))
