@@ -343,26 +343,35 @@ def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
         raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
     work = _Work(state, q, params)
     work.points_ref = points
-    if params.guard == "STAR":
-        _start_star(state, work)
+    if params.guard == "STAR" and not _start_star(state, work):
+        _warn(state, "The foil is not star-shaped from the cloud's centre of mass: the general (slower) guard runs")
     state._cache = work
     return work
 
 
-def _start_star(state: FoilState, work: _Work) -> None:
-    """Set up the star guard around the cloud's centre of mass, or fall back to the general guard
-    (with a warning) if the foil is not star-shaped from it with float32-safe margins."""
+def _start_star(state: FoilState, work: _Work, frame=None, hint=None) -> bool:
+    """Set up the star guard around the cloud's centre of mass; False (and no guard: the general
+    one runs) if the foil is not star-shaped from it with float32-safe margins. ``frame`` and
+    ``hint`` (a guess of each point's face) spare the work after a refinement."""
     noise = star.float32_noise(state.centre, state.half)
     try:
         guard = star.StarGuard(
-            state.vertices, state.faces, work.face_edge, work.com, work.q, work.claimed.copy(), noise
+            state.vertices,
+            state.faces,
+            work.face_edge,
+            work.com,
+            work.q,
+            work.claimed.copy(),
+            noise,
+            frame=frame,
+            hint=hint,
         )
     except (RuntimeError, ValueError):
-        guard = None
-    if guard is None or not guard.valid_start():
-        _warn(state, "The foil is not star-shaped from the cloud's centre of mass: the general (slower) guard runs")
-        return
+        return False
+    if not guard.valid_start():
+        return False
     work.star = guard
+    return True
 
 
 def initial_stats(state: FoilState, points, params: FoilParams | None = None) -> dict:
@@ -623,20 +632,19 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     if room <= 0:
         return 0
     e = work.edges
-    a, b = x[e[:, 0]], x[e[:, 1]]
-    length = np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
-    _, near = work.tree.query(0.5 * (a + b))
     # only faces in contact: their cones hold a free point within m_tol of them (faces over empty
     # space gain nothing from splitting but vertices free to sink between the points)
     guard = work.star
     touching = np.flatnonzero(~guard.ignore & (guard.slack < params.m_tol))
     contact = np.zeros(len(f), dtype=bool)
     contact[guard.pf[touching]] = True
-    in_contact = np.zeros(len(e), dtype=bool)
-    in_contact[work.face_edge[contact].ravel()] = True
-    long_ = np.flatnonzero(
-        in_contact & (length > 2.0 * params.snapping_tolerance) & (length > 2.0 * work.spacing[near])
-    )
+    cand = np.unique(work.face_edge[contact].ravel())
+    a, b = x[e[cand, 0]], x[e[cand, 1]]
+    length = np.zeros(len(e))
+    length[cand] = np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
+    cand = cand[length[cand] > 2.0 * params.snapping_tolerance]
+    _, near = work.tree.query(0.5 * (x[e[cand, 0]] + x[e[cand, 1]]))
+    long_ = cand[length[cand] > 2.0 * work.spacing[near]]
     if len(long_) == 0:
         return 0
     # longest first; a split adds one vertex (closure may add a few more)
@@ -651,7 +659,8 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
         if not marked.any():
             return 0
         x_new, faces, parent = mesh.split_marked(x, f, marked, e, fe)
-        thin = ~star.Frame(x_new, faces, work.com).oriented(noise)
+        frame = star.Frame(x_new, faces, work.com)
+        thin = ~frame.oriented(noise)
         if not thin.any():
             break
         forbidden[fe[np.unique(parent[thin])].ravel()] = True
@@ -668,12 +677,13 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     state.rest = rest
     guard, work.star = work.star, None
     work.connectivity(state)
-    _start_star(state, work)
-    if work.star is None:  # cannot happen for midpoint splits; keep the old foil if it does
+    child = np.empty(len(f), dtype=np.int64)
+    child[parent] = np.arange(len(faces))  # a piece of each old face: where its points' walks start
+    if not _start_star(state, work, frame=frame, hint=child[guard.pf]):
+        # cannot happen for midpoint splits (the surface does not move); keep the old foil if it does
         state.vertices, state.faces, state.fixed, state.point_id, state.rest = old
         work.connectivity(state)
         work.star = guard
-        state.warnings.pop()
         return 0
     if work.snap_reach is not None:
         work.snap_reach = np.concatenate([work.snap_reach, np.zeros(nv2 - nv)])

@@ -88,8 +88,12 @@ class Frame:
     def update(self, x, faces, c, rows) -> None:
         """Recompute the rows (faces[rows]) at positions x."""
         f = faces[rows]
-        xt = (x - c).T  # 3×V view; the gathers below give contiguous 3×m arrays
-        A, B, E = xt[:, f[:, 0]], xt[:, f[:, 1]], xt[:, f[:, 2]]
+        if len(f) > len(x):  # many rows: shift every vertex once, gather from the 3×V view
+            xt = (x - c).T
+            A, B, E = xt[:, f[:, 0]], xt[:, f[:, 1]], xt[:, f[:, 2]]
+        else:  # a few rows (a check's later rounds): shift only their corners
+            g = np.ascontiguousarray((x[f] - c).transpose(1, 2, 0))
+            A, B, E = g[0], g[1], g[2]
         cones = np.empty((3, 3, len(f)))
         for k, (u, v) in enumerate(((B, E), (E, A), (A, B))):
             np.multiply(u[1], v[2], out=cones[k, 0])
@@ -146,7 +150,9 @@ class Frame:
 class StarGuard:
     """Point locations and margins for one foil topology (rebuilt when the topology changes)."""
 
-    def __init__(self, x, faces, face_edge, c, points, ignore, noise):
+    def __init__(self, x, faces, face_edge, c, points, ignore, noise, frame=None, hint=None):
+        """``frame``: the Frame of (x, faces) from c if already made; ``hint``: a guess of each
+        point's face (after a refinement, a piece of its old face), walked on from there."""
         self.faces = faces
         self.c = np.asarray(c, dtype=float)
         self.nbr = face_neighbours(face_edge)
@@ -155,8 +161,11 @@ class StarGuard:
         self.targets = None  # during a snapping trial: per point, the vertex snapping onto it
         self.noise = float(noise)
         self.margin = FLOAT32_SAFETY * self.noise
-        self.frame = Frame(x, faces, self.c)
-        self.pf = self._locate_global(self.frame, np.arange(len(self.P)))
+        self.frame = Frame(x, faces, self.c) if frame is None else frame
+        if hint is None:
+            self.pf = self._locate_global(self.frame, np.arange(len(self.P)))
+        else:
+            self.pf = self._locate_from(self.frame, np.array(hint, dtype=np.int64))
         self.slack = self.frame.inside_distance(self.pf, self.P)
 
     # -- validity of a configuration
@@ -201,6 +210,15 @@ class StarGuard:
         left = self._walk(frame, pf, idx)
         if len(left):
             left = self._search(frame, pf, left, tree)
+        if len(left):
+            raise RuntimeError(f"{len(left)} cloud points could not be located in the foil's cones")
+        return pf
+
+    def _locate_from(self, frame: Frame, pf):
+        """Locate every point by walking from the faces pf; the few a walk misses are searched."""
+        left = self._walk(frame, pf, np.arange(len(self.P)))
+        if len(left):
+            left = self._search(frame, pf, left, cKDTree(frame.directions()))
         if len(left):
             raise RuntimeError(f"{len(left)} cloud points could not be located in the foil's cones")
         return pf
