@@ -77,6 +77,23 @@ def trace_in_chunks(origins, directions, source, trace_chunk, max_memory_mb: flo
     as the most bounces seen; widening it is checked against ``max_memory_mb`` first.
     """
     n = len(origins)
+    if 0 < n <= chunk:  # one piece: the trace's own arrays become the records
+        res, o_rec = trace_chunk(origins, directions)
+        width = res.path.shape[1]
+        seen = int(res.bounces.max()) if len(res.bounces) else 0
+        w = max(1, min(width, seen))
+        if w > 1:
+            check_memory(tracing_bytes(n, w), f"Recording {w} bounces of {n:,} rays", max_memory_mb)
+        return RayRecords(
+            origin=o_rec,
+            hit=res.hit,
+            direction=res.direction,
+            valid=res.valid,
+            source=np.asarray(source, dtype=np.int32),
+            segment=res.segment.astype(np.int32),
+            bounces=res.bounces,
+            path=res.path if w == width else res.path[:, :w].copy(),
+        )
     hit = np.full((n, 3), np.nan)
     valid = np.zeros(n, dtype=bool)
     segment = np.full(n, -1, dtype=np.int32)

@@ -273,7 +273,7 @@ def bin_rays(
     budget: int = 1 << 15,
     stats: dict | None = None,
     out=None,
-    ray_chunk: int = 1 << 15,
+    ray_chunk: int = 1 << 16,
 ):
     """Counts (flat, int64) and path lengths (flat, float64, or None) of rays o + t·d, t ∈ [t0, t1].
 

@@ -247,6 +247,8 @@ def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int =
         origins.append(p - t * d)
         dirs.append(np.broadcast_to(d, p.shape))
         ids.append(np.full(len(p), i, dtype=np.int32))
+    if len(sources) == 1:  # nothing to join: no copies
+        return RaySet(origins[0], np.ascontiguousarray(dirs[0]), ids[0])
     return RaySet(np.concatenate(origins), np.ascontiguousarray(np.concatenate(dirs)), np.concatenate(ids))
 
 

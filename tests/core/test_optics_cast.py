@@ -70,6 +70,18 @@ def test_tracing_in_chunks_gives_the_same_records():
     limit = cast.tracing_bytes(len(o), 1) / 2**20 * 1.0001
     with pytest.raises(OpticsError, match="MiB"):
         cast.trace_in_chunks(o, d, rays.source, lambda a, b: (trace_surface(deep, a, b, 5), a), limit, chunk=700)
+    # All rays in one piece (the trace's arrays become the records): the same records, the same check.
+    for mirror in (deep, MirrorSurface("SPHERICAL", 2.0, 1.0)):
+        o, d = rays.origins[order].copy(), rays.directions[order].copy()
+        tr = lambda a, b, m=mirror: (trace_surface(m, a, b, 5), a)  # noqa: E731
+        one = cast.trace_in_chunks(o.copy(), d.copy(), rays.source, tr, 1e6)
+        pieces = cast.trace_in_chunks(o.copy(), d.copy(), rays.source, tr, 1e6, chunk=700)
+        for field in ("origin", "hit", "direction", "valid", "source", "segment", "bounces", "path"):
+            a, b = getattr(one, field), getattr(pieces, field)
+            assert a.dtype == b.dtype and a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(OpticsError, match="MiB"):
+        cast.trace_in_chunks(o, d, rays.source, lambda a, b: (trace_surface(deep, a, b, 5), a), limit)
 
 
 def test_ten_million_rays_fit_the_default_memory_limit():

@@ -60,3 +60,18 @@ def test_off_axis_direction_and_rectangle_aperture():
     assert abs(len(rays) - 4000) < 200
     with pytest.raises(OpticsError):
         aperture_for_points(np.zeros((0, 3)))
+
+
+def test_one_source_gives_the_rays_it_gives_among_others():
+    """A single source skips the joining copies; its rays (origins, directions, ids) are those it
+    contributes when other sources follow it (each source draws from its own stream)."""
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    ap = aperture_for_surface(s)
+    for sampling in ("RANDOM", "HEXAPOLAR"):
+        alone = make_rays(ap, [Source(500)], sampling, 3)
+        both = make_rays(ap, [Source(500), Source(200, 5.0, 10.0)], sampling, 3)
+        k = len(alone)
+        np.testing.assert_array_equal(alone.origins, both.origins[:k])
+        np.testing.assert_array_equal(alone.directions, both.directions[:k])
+        np.testing.assert_array_equal(alone.source, both.source[:k])
+        assert alone.directions.flags.c_contiguous and alone.directions.flags.writeable
