@@ -49,14 +49,20 @@ def clip_to_box(origins, dirs, t0, t1, lo, hi):
     tb = np.array(np.broadcast_to(t1, len(o)), dtype=float)
     for a in range(3):
         da, oa = d[:, a], o[:, a]
-        zero = da == 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            s1 = (lo[a] - oa) / da
-            s2 = (hi[a] - oa) / da
-        near = np.where(zero, np.where((oa >= lo[a]) & (oa <= hi[a]), -np.inf, np.inf), np.minimum(s1, s2))
-        far = np.where(zero, np.where((oa >= lo[a]) & (oa <= hi[a]), np.inf, -np.inf), np.maximum(s1, s2))
-        ta = np.maximum(ta, near)
-        tb = np.minimum(tb, far)
+            s1 = lo[a] - oa
+            s1 /= da
+            s2 = hi[a] - oa
+            s2 /= da
+        near = np.minimum(s1, s2)
+        far = np.maximum(s1, s2, out=s1)
+        zero = np.flatnonzero(da == 0)
+        if len(zero):  # parallel to the slab: all of the line or none of it
+            inside = (oa[zero] >= lo[a]) & (oa[zero] <= hi[a])
+            near[zero] = np.where(inside, -np.inf, np.inf)
+            far[zero] = np.where(inside, np.inf, -np.inf)
+        np.maximum(ta, near, out=ta)
+        np.minimum(tb, far, out=tb)
     return ta, tb
 
 

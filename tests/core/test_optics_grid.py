@@ -210,3 +210,32 @@ def test_convergence_bounds_match_a_ray_by_ray_reference(chunk, monkeypatch):
         want_lo, want_hi = reference_bounds(rec, 0.1)
         np.testing.assert_allclose(lo, want_lo, rtol=0, atol=1e-12)
         np.testing.assert_allclose(hi, want_hi, rtol=0, atol=1e-12)
+
+
+def test_clip_to_box_matches_the_slab_method_ray_by_ray():
+    """[ta, tb] against the slab method written out per ray: rays parallel to faces (inside
+    and outside the slab), origins on the box's planes, finite and infinite ends."""
+    from ffmg_addon.optics.traversal import clip_to_box
+
+    rng = np.random.default_rng(7)
+    lo, hi = np.array([0.0, -1.0, 2.0]), np.array([1.0, 3.0, 2.5])
+    n = 600
+    o = rng.normal(size=(n, 3)) * 2
+    o[::7, 0] = 0.0
+    o[::11, 2] = 2.5
+    d = rng.normal(size=(n, 3))
+    d[::5, 0] = 0.0
+    d[::9, 2] = -0.0
+    t0 = np.where(rng.random(n) < 0.5, 0.0, rng.random(n))
+    t1 = np.where(rng.random(n) < 0.5, np.inf, 3 * rng.random(n))
+    ta, tb = clip_to_box(o, d, t0, t1, lo, hi)
+    for i in range(n):
+        a, b = t0[i], t1[i]
+        for k in range(3):
+            if d[i, k] == 0:
+                if not lo[k] <= o[i, k] <= hi[k]:
+                    a, b = np.inf, -np.inf
+                continue
+            u, v = (lo[k] - o[i, k]) / d[i, k], (hi[k] - o[i, k]) / d[i, k]
+            a, b = max(a, min(u, v)), min(b, max(u, v))
+        assert (ta[i] > tb[i]) if a > b else (ta[i] == a and tb[i] == b), i
