@@ -173,7 +173,7 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     Rays are ordered by (sign of step_b, event count) and taken about ``budget``
     crossings at a time, laid out event-major (row e holds crossing e of every ray of
     the chunk), so each numpy operation runs along the rays, in work arrays allocated
-    once. Both coordinates are shifted by ``tol``: a crossing is clear of the slab planes
+    once; σ and q come from one matrix product each, (e, 1) by (slope, start). Both coordinates are shifted by ``tol``: a crossing is clear of the slab planes
     and of the other axis' walls when the fractional parts of both shifted values are at
     least 2·tol, and then their floors are the unshifted ones. Flat indices are formed in
     float64, exactly (integers far below 2⁵³).
@@ -194,10 +194,14 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     trash = float(acc.size)
     two = 2.0 * tol
     lengths = acc.lengths is not None
-    # Folding the column offsets into σ costs its fractional part some precision: five
-    # roundings of values below 2·size (the offsets, and σ itself, below size each), kept
-    # under tol / 16, so the test against 2·tol still leaves every accepted crossing more
-    # than tol from a plane. Path lengths need the fraction itself, so they never fold.
+    # Folding the column offsets into σ costs its fractional part some precision: at most
+    # five roundings (forming s1 + tol + base and h + step_b, then the product (e, 1)·(slope,
+    # start), one or two) of values below 2·size (the offsets, and σ itself, below size
+    # each), kept under tol / 16, so the test against 2·tol still leaves every accepted
+    # crossing more than tol from a plane. Path lengths need the fraction itself, so they
+    # never fold. The products are tiny matrix products (BLAS, single-threaded at this size);
+    # a row's value may differ by an ulp with its place in the chunk, which moves no floor:
+    # every accepted value is 2·tol from an integer.
     fuse = _FUSE and not lengths and 6.0 * 2.0 * acc.size * 2.0**-53 <= tol / 16
     for c0, c1 in ((0, cut), (cut, len(rows))):
         if c1 <= c0:
@@ -213,17 +217,17 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
             h_s, s1_s, base_s = h[seg], s1[seg] + tol, base[seg].astype(float)
         w_s = w[seg] if lengths else None
         e_all = np.arange(int(n_seg[-1]), dtype=float)
+        E1 = np.column_stack([e_all, np.ones_like(e_all)])  # rows (e, 1): one product gives start + e·slope
+        hs_s, rq_s = np.stack([h_s, s1_s]), np.stack([r_s, q1_s])
         work = np.empty((4, max(sizes)))
         for (i, j), nel in zip(chunks, sizes):
             M = int(n_seg[j - 1])
             sig, q, fl, flat = (work[k, :nel].reshape(M, j - i) for k in range(4))
             e = e_all[:M]
-            np.einsum("i,j->ij", e, h_s[i:j], out=sig)
-            sig += s1_s[i:j]
+            np.matmul(E1[:M], hs_s[:, i:j], out=sig)
             np.floor(sig, out=fl)
             sig -= fl  # frac(σ + tol)
-            np.einsum("i,j->ij", e, r_s[i:j], out=q)
-            q += q1_s[i:j]
+            np.matmul(E1[:M], rq_s[:, i:j], out=q)
             np.floor(q, out=flat)
             q -= flat  # frac(q + tol)
             flat *= so_s[i:j]
