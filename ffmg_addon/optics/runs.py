@@ -173,9 +173,10 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
     Rays are ordered by (sign of step_b, event count) and taken about ``budget``
     crossings at a time, laid out event-major (row e holds crossing e of every ray of
     the chunk), so each numpy operation runs along the rays, in work arrays allocated
-    once; σ and q come from one matrix product each, (e, 1) by (slope, start). Both coordinates are shifted by ``tol``: a crossing is clear of the slab planes
-    and of the other axis' walls when the fractional parts of both shifted values are at
-    least 2·tol, and then their floors are the unshifted ones. Flat indices are formed in
+    once; σ and q come from one matrix product each, (e, 1) by (slope, start). Both
+    coordinates are shifted by ``tol``: a crossing is clear of the slab planes and of the
+    other axis' walls when the fractional parts of both shifted values are at least
+    2·tol, and then their floors are the unshifted ones. Flat indices are formed in
     float64, exactly (integers far below 2⁵³).
     """
     flagged = np.zeros(len(n_ev), dtype=bool)
