@@ -177,8 +177,9 @@ def _pieces(records, include_incoming: bool):
 
 
 def _bin_single(records, grid, idx, counts, plen, chunk=RAY_CHUNK):
+    every = len(idx) == len(records)  # idx is then 0, 1, …: slices, no copies
     for s in range(0, len(idx), chunk):
-        sel = idx[s : s + chunk]
+        sel = slice(s, min(s + chunk, len(idx))) if every else idx[s : s + chunk]
         bin_rays(
             records.hit[sel],
             records.direction[sel],

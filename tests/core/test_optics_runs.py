@@ -154,6 +154,14 @@ def test_a_focal_region_matches_the_walk_and_the_density_grid():
     assert_counts_same(rec.hit[v], rec.direction[v], 0.0, np.inf, grid)
     dg = density_grid(rec, grid)
     np.testing.assert_array_equal(dg.counts.ravel(), counts)
+    # In chunks of rays, all of them (slices) or some (gathered): the same as the walk.
+    from ffmg_addon.optics.grid import _bin_single
+
+    for idx in (np.arange(len(rec)), np.flatnonzero(np.arange(len(rec)) % 3 > 0)):
+        got = np.zeros(grid.size, np.int64)
+        _bin_single(rec, grid, idx, got, None, chunk=777)
+        want = assert_same(rec.hit[idx], rec.direction[idx], 0.0, np.inf, grid) if len(idx) < len(rec) else counts
+        np.testing.assert_array_equal(got, want)
     eager = density_grid(rec, grid, path_lengths=True)
     np.testing.assert_allclose(dg.path_length, eager.path_length, rtol=0, atol=1e-12)
     assert density_grid(rec, grid, path_lengths=False).path_length is None
