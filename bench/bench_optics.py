@@ -49,8 +49,12 @@ def best(fn, repeat):
     return min(times), out
 
 
-def operator_bench(a, report):
-    """ffmg.cast_rays end to end (trace + grid + focal body + Blender objects), from the source tree."""
+def operator_bench(a, report, loop=None):
+    """ffmg.cast_rays end to end (trace + grid + focal body + Blender objects), from the source tree.
+
+    With ``loop`` (the bare BVHTree loop), the analytic casts alternate with runs of it, so
+    the issue's comparison is also made between runs a moment apart (the machine is shared).
+    """
     import importlib
     import tempfile
 
@@ -78,7 +82,16 @@ def operator_bench(a, report):
         inner.append((cloud["ffmg_trace_seconds"] + cloud["ffmg_grid_seconds"], cloud["ffmg_trace_seconds"]))
         return cloud
 
-    t, cloud = best(cast, a.repeat)
+    loops = []
+
+    def cast_after_loop():
+        if loop is not None:
+            t = time.perf_counter()
+            loop()
+            loops.append(time.perf_counter() - t)
+        return cast()
+
+    t, cloud = best(cast_after_loop, a.repeat)
     shape = "×".join(str(int(x)) for x in cloud["ffmg_grid_shape"])
     tg, ts = min(inner)
     gs = tg - ts
@@ -89,6 +102,12 @@ def operator_bench(a, report):
         "summary and Blender data)",
     )
     report("cast_rays_analytic_trace_plus_grid", tg, extra="(the issue's goal: at most bvhtree_python_loop)")
+    if loops:
+        report(
+            "bvhtree_python_loop_paired",
+            min(loops),
+            extra=f"(the bare loop again, each run just before a cast; trace + grid / loop {tg / min(loops):.2f})",
+        )
     del mirror["ffmg_mirror"]
     for tracer in ("BVH", "NUMPY"):
         scene.ffmg.mesh_tracer = tracer
@@ -183,7 +202,7 @@ def stages(a, s, report, results):
 
             t, _ = best(loop, a.repeat)
             report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
-            operator_bench(a, report)
+            operator_bench(a, report, loop)
 
 
 def main(argv=None):
