@@ -87,9 +87,10 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min: float = 0.
             # The root at the start point is exactly 0 for rays on the surface.
             t = np.where(on_surface & (np.abs(t) <= 1e-12 * R), np.inf, t)
         ok = np.isfinite(t) & (t > t_min)
-        p = o + np.where(ok, t, 0.0)[:, None] * d
-        ok &= (R - kap * p[:, 2]) >= -1e-12 * R  # the mirror's sheet
-        ok &= surface.inside_aperture(p[:, 0], p[:, 1])
+        tt = np.where(ok, t, 0.0)
+        p = [o[:, k] + tt * d[:, k] for k in range(3)]  # o + tt·d, a coordinate at a time
+        ok &= (R - kap * p[2]) >= -1e-12 * R  # the mirror's sheet
+        ok &= surface.inside_aperture(p[0], p[1])
         best = np.where(ok & (t < best), t, best)
     hit = o + np.where(np.isfinite(best), best, 0.0)[:, None] * d
     n = np.empty_like(hit)
