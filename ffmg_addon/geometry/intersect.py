@@ -16,15 +16,20 @@ near-coplanar faces a little apart (slivers beside their neighbours) are not rep
 faces less than about 1e-8 of their size apart whose planes differ by less than about 1e-6
 (the line test then crosses a plane at a grazing angle) may be reported as touching.
 
-The broad phase keeps pairs whose bounding spheres and boxes overlap, found with one
-cKDTree per group of similarly sized faces (``distance.FaceIndex``).
+Broad phases: ``self_intersections`` files the faces in an adaptive octree, each face in the
+cells it really meets (``broad.octree_leaves``), so the long thin faces of star-shaped foils
+stay cheap; its candidates are then pruned by boxes, shared vertices and plane sides, which
+drop only pairs the exact test rejects. ``intersecting_pairs_between`` (a few moved faces
+against the mesh) keeps pairs whose bounding spheres and boxes overlap, found with one
+cKDTree per group of similarly sized faces (``distance.FaceIndex``). Either way the result
+is that of the exact test on all pairs (``brute_force_intersections``).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from .broad import SLACK_REL, corner_bounds, leaf_pairs, octree_leaves
 from .distance import FaceIndex, _near_pairs
 from .mesh import _faces
 
@@ -262,40 +267,121 @@ def candidate_pairs(index: FaceIndex):
 PAIR_BUDGET = 1 << 21
 
 
-def self_intersections(vertices, faces, eps: float = 1e-12, index: FaceIndex | None = None) -> np.ndarray:
-    """All pairs of faces (K×2, i < j, sorted) that share no vertex and intersect.
+class _Faces:
+    """Per-face data for the pair filters, as contiguous per-coordinate arrays (1D gathers are
+    the fast ones): corners, boxes and sizes, normals (cross(c1 − c0, c2 − c0), as
+    ``triangle_pairs_intersect`` computes them) and their lengths, vertex ids."""
 
-    The candidate pairs of each group pair are counted first (per face, the faces of the other
-    group within the summed radii) and then generated, filtered and tested in chunks of faces
-    holding at most PAIR_BUDGET candidates, so memory is bounded by the budget."""
-    index = index or FaceIndex(vertices, faces)
-    if len(index.faces) < 2:
+    def __init__(self, v, f):
+        self.f = f
+        self.corners = c = v[f]
+        lo, hi = corner_bounds(c)
+        self.size = (hi - lo).max(axis=1)
+        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        self.normal_len = np.linalg.norm(n, axis=1)
+        col = np.ascontiguousarray
+        self.n = [col(n[:, a]) for a in range(3)]
+        self.c = [[col(c[:, k, a]) for a in range(3)] for k in range(3)]
+        self.lo = [col(lo[:, a]) for a in range(3)]
+        self.hi = [col(hi[:, a]) for a in range(3)]
+        self.fk = [col(f[:, k]) for k in range(3)]
+
+    def boxes_overlap(self, i, j):
+        """Boxes of faces i and j overlap, within SLACK_REL × their sizes."""
+        slack = SLACK_REL * (self.size[i] + self.size[j])
+        m = np.ones(len(i), bool)
+        for lo, hi in zip(self.lo, self.hi):
+            m &= (lo[i] <= hi[j] + slack) & (lo[j] <= hi[i] + slack)
+        return m
+
+    def share_vertex(self, i, j):
+        fi = [f[i] for f in self.fk]
+        fj = [f[j] for f in self.fk]
+        m = np.zeros(len(i), bool)
+        for a in fi:
+            for b in fj:
+                m |= a == b
+        return m
+
+    def plane_separated(self, i, j, eps):
+        """All of j's corners strictly on one side of i's plane, or i's of j's, by more than
+        ``triangle_pairs_intersect``'s snapping tolerance (eps × size × |n|, the size at most
+        the pair's largest box extent U) plus rounding: exactly pairs it rejects first, so
+        dropping them changes no result."""
+        U = np.maximum.reduce([np.maximum(hi[i], hi[j]) - np.minimum(lo[i], lo[j]) for lo, hi in zip(self.lo, self.hi)])
+        tol = U * (2.0 * eps + 1e-13)
+        sep = np.zeros(len(i), bool)
+        for a, b in ((i, j), (j, i)):
+            n = [x[a] for x in self.n]
+            o = [x[a] for x in self.c[0]]
+            t = tol * self.normal_len[a]
+            d = [sum(n[x] * (self.c[k][x][b] - o[x]) for x in range(3)) for k in range(3)]
+            sep |= ((d[0] > t) & (d[1] > t) & (d[2] > t)) | ((d[0] < -t) & (d[1] < -t) & (d[2] < -t))
+        return sep
+
+
+def _test_candidates(fd: _Faces, i, j, eps, piece=1 << 15):
+    """Intersecting pairs (K×2, i < j, unique) among candidates (i, j): boxes overlapping within
+    SLACK_REL × their size, no shared vertex, not separated by a plane, then the exact test.
+    The filters run in cache-sized pieces."""
+    ii, jj = [], []
+    for s in range(0, len(i), piece):
+        a, b = i[s : s + piece], j[s : s + piece]
+        m = fd.boxes_overlap(a, b)
+        a, b = a[m], b[m]
+        m = ~fd.share_vertex(a, b)
+        ii.append(a[m])
+        jj.append(b[m])
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    if len(i) == 0:
         return np.zeros((0, 2), np.int64)
-    c = index.centroids
+    n = np.int64(len(fd.f))
+    key = np.unique(np.minimum(i, j) * n + np.maximum(i, j))
+    i, j = key // n, key % n
+    ii, jj = [], []
+    for s in range(0, len(i), piece):
+        a, b = i[s : s + piece], j[s : s + piece]
+        m = ~fd.plane_separated(a, b, eps)
+        ii.append(a[m])
+        jj.append(b[m])
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    hit = np.concatenate(
+        [np.zeros(0, bool)]
+        + [
+            triangle_pairs_intersect(fd.corners[i[s : s + piece]], fd.corners[j[s : s + piece]], eps)
+            for s in range(0, len(i), piece)
+        ]
+    )
+    return np.stack([i[hit], j[hit]], axis=1).astype(np.int64)
+
+
+def self_intersections(vertices, faces, eps: float = 1e-12, index: FaceIndex | None = None) -> np.ndarray:
+    """All pairs of faces (K×2, i < j, sorted) that share no vertex and intersect (closed
+    triangles: touching at a point or along an edge counts), as ``brute_force_intersections``
+    finds them.
+
+    The broad phase is an adaptive octree over the faces (``broad.octree_leaves``: each face in
+    the cells it really meets, so long thin faces stay cheap); the pairs sharing a leaf are
+    generated in chunks of at most PAIR_BUDGET, filtered by their boxes, shared vertices and
+    plane sides, and tested exactly. ``index`` (a ``FaceIndex`` of the same mesh) only supplies
+    the vertices and faces."""
+    if index is not None:
+        v, f = index.vertices, index.faces
+    else:
+        v, f = np.asarray(vertices, dtype=float), _faces(faces)
+    if len(f) < 2:
+        return np.zeros((0, 2), np.int64)
+    fd = _Faces(v, f)
     out = []
-    g = index.groups
-    for a in range(len(g)):
-        ia, _, ra = g[a]
-        for b in range(a, len(g)):
-            ib, tb, rb = g[b]
-            radius = (ra + rb) * (1 + 1e-9)
-            counts = np.asarray(tb.query_ball_point(c[ia], radius, return_length=True), dtype=np.int64)
-            ends = np.searchsorted(np.cumsum(counts), np.arange(1, counts.sum() // PAIR_BUDGET + 2) * PAIR_BUDGET)
-            bounds = np.unique(np.concatenate([[0], np.minimum(ends + 1, len(ia)), [len(ia)]]))
-            for s, e in zip(bounds[:-1], bounds[1:]):
-                sub = ia[s:e]
-                sdm = cKDTree(c[sub]).sparse_distance_matrix(tb, radius, output_type="ndarray")
-                i, j = sub[sdm["i"]], ib[sdm["j"]]
-                if a == b:
-                    keep = i < j
-                    i, j = i[keep], j[keep]
-                if len(i):
-                    out.append(_filter_and_test(index, i, j, eps))
+    for leaf_faces, starts in octree_leaves(fd.corners):
+        for i, j in leaf_pairs(leaf_faces, starts, PAIR_BUDGET):
+            out.append(_test_candidates(fd, i, j, eps))
     if not out:
         return np.zeros((0, 2), np.int64)
     pairs = np.concatenate(out)
-    key = np.unique(pairs[:, 0] * np.int64(len(index.faces)) + pairs[:, 1])
-    return np.stack([key // len(index.faces), key % len(index.faces)], axis=1).astype(np.int64)
+    n = np.int64(len(f))
+    key = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    return np.stack([key // n, key % n], axis=1).astype(np.int64)
 
 
 def intersecting_pairs_between(vertices, faces, face_subset, eps: float = 1e-12, index: FaceIndex | None = None):
