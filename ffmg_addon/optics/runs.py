@@ -40,7 +40,7 @@ from .traversal import GridSpec, clip_to_box, traverse
 
 _FLUSH = 1 << 22  # buffered event indices before a bincount into the difference arrays
 _FUSE = True  # fold the column offsets into σ where precision allows (tests turn it off)
-_SLACK = 1.0  # rows of a chunk have between n and _SLACK·n events (padding is masked)
+_PAD = 4  # short runs of equal event counts are gathered, padded, into chunks of budget / _PAD
 
 
 def _shift_add(D, C, s, sign):
@@ -141,25 +141,32 @@ class _Acc:
 
 
 def _chunks(n_sorted, budget):
-    """Row ranges [i, j) of rays sorted by event count: about ``budget`` elements each, and
-    rows padded to the longest in the chunk by at most ``_SLACK`` × the shortest (1: rows
-    of one length only, which measured fastest: no padding to mask)."""
-    slack = _SLACK
-    out, i, n = [], 0, len(n_sorted)
-    while i < n:
-        n0 = int(n_sorted[i])
-        j_waste = int(np.searchsorted(n_sorted, int(slack * n0), side="right"))
-        j = min(j_waste, i + max(1, budget // max(n0, 1)))
-        if (j - i) * n0 < budget // 8 and j < n:
-            # Few rays share this count: pad rows to a longer one instead, as far as a quarter
-            # budget goes (the Python overhead of tiny chunks outweighs masking the padding).
-            width = min(n - i, budget // 4 // max(n0, 1) + 1)
-            cost = np.arange(1, width + 1) * n_sorted[i : i + width]
-            j = max(j, i + int(np.searchsorted(cost, budget // 4, side="right")))
-        while j - i > 1 and (j - i) * int(n_sorted[j - 1]) > 2 * budget:
-            j = i + (j - i) // 2
-        out.append((i, j))
-        i = j
+    """Row ranges [i, j) of rays sorted by event count, each about ``budget`` elements.
+
+    A run of rows with one count is cut into chunks of about ``budget`` elements (no
+    padding). Runs too short for that (under budget / (2·_PAD) elements) are gathered
+    into one chunk, padded to its longest row, up to budget / _PAD elements: the Python
+    overhead of tiny chunks outweighs masking the padding. One pass over the runs."""
+    n = len(n_sorted)
+    if n == 0:
+        return []
+    cuts = (np.flatnonzero(n_sorted[1:] != n_sorted[:-1]) + 1).tolist()
+    starts, ends = [0] + cuts, cuts + [n]
+    out, pending = [], None  # first row of the chunk being gathered
+    for a, b, v in zip(starts, ends, n_sorted[starts].tolist()):
+        v = max(int(v), 1)
+        if pending is not None:
+            if (b - pending) * v <= budget // _PAD:
+                continue  # the whole run joins the gathered chunk
+            out.append((pending, a))
+            pending = None
+        if (b - a) * v < budget // (2 * _PAD) and b < n:
+            pending = a
+            continue
+        step = max(1, budget // v)
+        out.extend((k, min(k + step, b)) for k in range(a, b, step))
+    if pending is not None:
+        out.append((pending, n))
     return out
 
 

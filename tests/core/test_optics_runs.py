@@ -53,11 +53,12 @@ def test_random_rays_match_the_walk(seed):
     t0 = np.where(rng.random(n) < 0.3, rng.uniform(0, 2, n) * grid.cell, 0.0)
     t1 = np.where(rng.random(n) < 0.5, np.inf, t0 + rng.uniform(0, 6, n) * grid.cell * max(shape))
     assert_same(o, d, t0, t1, grid)
-    # Small event chunks exercise the chunking, and a slack the padding of ragged rows.
+    # Small event chunks exercise the chunking; a budget far above every run gathers all
+    # rows into padded (ragged) chunks.
     assert_same(o, d, t0, t1, grid, budget=64)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runs, "_SLACK", 1.6)
-        assert_same(o, d, t0, t1, grid, budget=512)
+        mp.setattr(runs, "_PAD", 1)
+        assert_same(o, d, t0, t1, grid, budget=1 << 20)
     assert_counts_same(o, d, t0, t1, grid)
 
 
@@ -70,8 +71,10 @@ def assert_counts_same(o, d, t0, t1, grid):
     np.testing.assert_array_equal(c, c_ref)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(runs, "_FLUSH", 100)
-        mp.setattr(runs, "_SLACK", 1.6)
         c, _ = bin_rays(o, d, t0, t1, grid, with_lengths=False, budget=64, ray_chunk=257)
+        np.testing.assert_array_equal(c, c_ref)
+        mp.setattr(runs, "_PAD", 1)
+        c, _ = bin_rays(o, d, t0, t1, grid, with_lengths=False, budget=1 << 20, ray_chunk=1000)
         np.testing.assert_array_equal(c, c_ref)
         mp.setattr(runs, "_FUSE", False)
         c, _ = bin_rays(o, d, t0, t1, grid, with_lengths=False, budget=64, ray_chunk=257)
@@ -99,6 +102,24 @@ def test_degenerate_rays_match_the_walk(seed):
     )
     assert_same(o, d, 0.0, t1, grid)
     assert_counts_same(o, d, 0.0, t1, grid)
+
+
+def test_chunks_partition_the_rows():
+    """Chunks cover the sorted rows in order, once each; a chunk holds one event count or
+    gathers short runs, padded, within budget / _PAD elements; others stay within budget."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n_sorted = np.sort(rng.integers(0, rng.integers(1, 60), rng.integers(1, 400)))
+        budget = int(rng.choice([8, 64, 512, 4096]))
+        out = runs._chunks(n_sorted, budget)
+        assert [i for i, _ in out] == [0] + [j for _, j in out[:-1]] and out[-1][1] == len(n_sorted)
+        for i, j in out:
+            assert j > i
+            top = max(int(n_sorted[j - 1]), 1)
+            if n_sorted[i] == n_sorted[j - 1]:
+                assert j - i == 1 or (j - i) * top <= budget
+            else:
+                assert (j - i) * top <= budget // runs._PAD
 
 
 def test_hand_made_cases():
