@@ -138,7 +138,7 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
     first_normal = np.full((n_rays, 3), np.nan)
     truncated = np.zeros(n_rays, dtype=bool)
     active = np.arange(n_rays)
-    cur_o, cur_d = o, d.copy()
+    cur_o, cur_d = o, d  # read only: every step replaces them
     on_surface = np.zeros(n_rays, dtype=bool)
     last = np.full(n_rays, -1, dtype=np.int64)
     final_d = d.copy()
