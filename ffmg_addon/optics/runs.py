@@ -249,11 +249,11 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
             if sign > 0:
                 # A crossing near a slab plane, or near a wall of the other axis (a near-corner,
                 # or the box's side), is left to the exact walk.
-                np.minimum(q, sig, out=q)
                 if ragged:
                     q[~valid] = 1.0
-                if q.min() < two:
-                    rb = q.min(axis=0) < two
+                    sig[~valid] = 1.0
+                if min(q.min(), sig.min()) < two:
+                    rb = np.minimum(q, sig).min(axis=0) < two
                     flagged[seg[i:j][rb]] = True
                     keep = ~rb
                     flat, sig = flat[:, keep], sig[:, keep]
