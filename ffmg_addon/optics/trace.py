@@ -233,12 +233,12 @@ def surface_intersector(surface, segment_of=None):
             if len(test) == 0:  # every ray leaves for good: no hits, nothing to compute
                 nothing = np.zeros(n_rays, dtype=np.int64)
                 return np.full(n_rays, np.inf), o, np.full((n_rays, 3), np.nan), nothing, nothing
-        t = np.full(n_rays, np.inf)
-        hit = np.array(o, dtype=float)
-        n = np.full((n_rays, 3), np.nan)
         if len(test) == n_rays:
             t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
-        elif len(test):
+        else:
+            t = np.full(n_rays, np.inf)
+            hit = np.array(o, dtype=float)
+            n = np.full((n_rays, 3), np.nan)
             os_ = on_surface[test]
             t[test], hit[test], n[test] = intersect_surface(surface, o[test], d[test], os_, t_min=1e-12 * scale * os_)
         seg = np.zeros(n_rays, dtype=np.int64) if segment_of is None else segment_of(hit)
