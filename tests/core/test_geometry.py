@@ -12,6 +12,7 @@ from scipy.spatial import ConvexHull
 from ffmg_addon.geometry import (
     FaceTree,
     WindingTree,
+    adjacent_face_pairs,
     adjacent_intersections,
     angle_defects,
     area,
@@ -429,6 +430,189 @@ def test_broad_phase_matches_brute_force_on_triangle_soups(seed):
     mask = np.zeros(n, bool)
     mask[sub] = True
     np.testing.assert_array_equal(intersecting_pairs_between(v, f, mask), expected)
+
+
+# Hard cases for the broad phase (issue #6): long thin faces fanning toward a centre (a
+# star-shaped foil's), faces piled on each other, coplanar overlaps, duplicate vertices.
+# Touching counts: faces are closed sets, so two faces sharing no vertex index that touch at
+# a point or along an edge intersect; faces sharing a vertex index are never reported.
+
+
+def _sliver_fan(n, seed=0, r_in=0.02, width=1e-2, zjit=3e-3):
+    """n separate slivers from near the centre out to radius 1, jittered in z so that
+    neighbours cross (each its own three vertices)."""
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0, 2 * np.pi, n)
+    d = np.stack([np.cos(th), np.sin(th), 0 * th], 1)
+    p = np.stack([-np.sin(th), np.cos(th), 0 * th], 1)
+    z = (rng.normal(size=n) * zjit)[:, None] * [0, 0, 1]
+    a = d * r_in + z + (rng.normal(size=n) * zjit)[:, None] * [0, 0, 1]
+    v = np.stack([a, d + p * width + z, d - p * width + z], 1).reshape(-1, 3)
+    return v, np.arange(3 * n).reshape(-1, 3)
+
+
+def _fan_mesh(n, rings=3, lift=0.3):
+    """A cone of rings × n faces around one vertex of valence n (slivers sharing it)."""
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = np.linspace(0, 1, rings + 1)[1:]
+    ring = np.stack([np.outer(r, np.cos(th)), np.outer(r, np.sin(th)), np.outer(r, 0 * th + lift)], 2)
+    v = np.concatenate([[[0.0, 0.0, 0.0]], ring.reshape(-1, 3)])
+    idx = 1 + np.arange(rings * n).reshape(rings, n)
+    nxt = np.roll(idx, -1, axis=1)
+    f = [np.stack([np.zeros(n, int), idx[0], nxt[0]], 1)]
+    for k in range(rings - 1):
+        f += [np.stack([idx[k], idx[k + 1], nxt[k + 1]], 1), np.stack([idx[k], nxt[k + 1], nxt[k]], 1)]
+    return v, np.concatenate(f)
+
+
+def _grid(n, shift=(0.0, 0.0, 0.0)):
+    """A triangulated n × n unit square in z = 0, moved by ``shift``."""
+    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0), indexing="ij")
+    v = np.stack([x.ravel(), y.ravel(), 0 * x.ravel()], 1) / n + np.asarray(shift)
+    i = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = i[:-1, :-1].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel(), i[:-1, 1:].ravel()
+    return v, np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def _two_grids(n, shift):
+    v1, f1 = _grid(n)
+    v2, f2 = _grid(n, shift)
+    return np.concatenate([v1, v2]), np.concatenate([f1, f2 + len(v1)])
+
+
+def _independent_pairs(v, f):
+    """Truth written here: every pair of faces sharing no vertex index, intersecting by linear
+    programming (a common point as convex combinations of both)."""
+    out = []
+    for i in range(len(f)):
+        for j in range(i + 1, len(f)):
+            if not set(f[i]) & set(f[j]) and _lp_intersect(v[f[i]], v[f[j]]):
+                out.append((i, j))
+    return np.array(out, np.int64).reshape(-1, 2)
+
+
+def test_self_intersections_vs_linear_programming_on_a_small_soup():
+    rng = np.random.default_rng(11)
+    n = 45
+    c = rng.uniform(0, 1, (n, 1, 3))
+    v = (c + rng.normal(size=(n, 3, 3)) * np.exp(rng.uniform(np.log(0.03), np.log(0.5), (n, 1, 1)))).reshape(-1, 3)
+    v[::7] = v[1::7]  # some corners at the same place under other indices: they touch
+    f = np.arange(3 * n).reshape(-1, 3)
+    f[5::9, 0] = f[4::9, 2]  # some shared vertex indices: never reported
+    truth = _independent_pairs(v, f)
+    assert len(truth) > 20
+    np.testing.assert_array_equal(self_intersections(v, f), truth)
+    np.testing.assert_array_equal(brute_force_intersections(v, f), truth)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_self_intersections_sliver_fan(seed):
+    v, f = _sliver_fan(700, seed)
+    R = random_rotation(np.random.default_rng(seed))
+    v = v @ R.T + 3.0  # off the axes and the origin
+    truth = brute_force_intersections(v, f)
+    assert len(truth) > 100
+    np.testing.assert_array_equal(self_intersections(v, f), truth)
+    np.testing.assert_array_equal(self_intersections(v, f, eps=0.0), brute_force_intersections(v, f, eps=0.0))
+
+
+def test_self_intersections_high_valence_fan_mesh():
+    v, f = _fan_mesh(400)
+    assert len(self_intersections(v, f)) == 0  # slivers meeting only at their shared vertex
+    v2 = v.copy()
+    v2[401:801:50] = -v2[401:801:50] * [1, 1, 0] + [0, 0, 0.25]  # a few middle-ring vertices across the axis
+    truth = brute_force_intersections(v2, f)
+    assert len(truth) > 0
+    np.testing.assert_array_equal(self_intersections(v2, f), truth)
+
+
+def test_self_intersections_piled_faces():
+    # 300 copies of one triangle (separate vertices): every pair touches everywhere
+    t = np.array([[0, 0, 0], [1, 0, 0], [0.3, 1e-3, 0.0]])
+    v = np.tile(t, (300, 1))
+    f = np.arange(900).reshape(-1, 3)
+    i, j = np.triu_indices(300, 1)
+    np.testing.assert_array_equal(self_intersections(v, f), np.stack([i, j], 1))
+    # the same copies sharing one vertex index: never reported, yet they also share an edge position
+    g = f.copy()
+    g[:, 0] = 0
+    np.testing.assert_array_equal(self_intersections(v, g), brute_force_intersections(v, g))
+
+
+@pytest.mark.parametrize(
+    "shift, expect_hits",
+    [
+        ((0.5 / 12, 0.3 / 12, 0.0), True),  # coplanar, overlapping: every face meets several
+        ((0.0, 0.0, 0.0), True),  # coincident vertices under other indices: touching counts
+        ((0.5 / 12, 0.3 / 12, 1e-9), False),  # a 1e-9 gap (above the 1e-12 tolerance): apart
+        ((0.5 / 12, 0.3 / 12, -1e-14), True),  # below the tolerance: touching
+    ],
+)
+def test_self_intersections_coplanar_grids(shift, expect_hits):
+    v, f = _two_grids(12, shift)
+    truth = brute_force_intersections(v, f)
+    assert (len(truth) > 0) == expect_hits
+    np.testing.assert_array_equal(self_intersections(v, f), truth)
+    if shift[2] == 0:
+        # every reported pair is one face of each grid (within a grid, touching faces share vertices)
+        assert np.all((truth[:, 0] < len(f) // 2) & (truth[:, 1] >= len(f) // 2))
+
+
+def test_self_intersections_duplicate_vertices_touch():
+    # A sphere whose faces each have their own vertices: neighbours now touch without sharing
+    # an index, so every pair of faces around a vertex or along an edge is reported.
+    v, f = icosphere(2)
+    w = v[f].reshape(-1, 3)
+    g = np.arange(len(w)).reshape(-1, 3)
+    got = self_intersections(w, g)
+    np.testing.assert_array_equal(got, brute_force_intersections(w, g))
+    np.testing.assert_array_equal(got, adjacent_face_pairs(f))  # exactly the faces that touched
+    assert len(self_intersections(v, f)) == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_self_intersections_crumpled_sphere(seed):
+    # a sphere with noisy vertices (local crossings), far from the origin
+    v, f = icosphere(3, r=2.0, centre=(10.0, -3.0, 5.0))
+    rng = np.random.default_rng(seed)
+    v = v + rng.normal(size=v.shape) * 0.1 * (seed + 1.5)
+    truth = brute_force_intersections(v, f)
+    assert len(truth) > 10
+    np.testing.assert_array_equal(self_intersections(v, f), truth)
+
+
+def test_self_intersections_memory_budgets(monkeypatch):
+    # tiny pair and entry budgets: the same pairs, in many chunks and subtrees
+    import ffmg_addon.geometry.broad as broad
+    import ffmg_addon.geometry.intersect as intersect
+
+    v, f = _sliver_fan(400, seed=3)
+    truth = brute_force_intersections(v, f)
+    monkeypatch.setattr(intersect, "PAIR_BUDGET", 500)
+    leaves = broad.octree_leaves
+
+    def small(corners, **kw):
+        return leaves(corners, entry_budget=64, **kw)
+
+    monkeypatch.setattr(intersect, "octree_leaves", small)
+    np.testing.assert_array_equal(self_intersections(v, f), truth)
+
+
+def test_octree_leaves_cover_every_intersecting_pair():
+    # the broad phase's promise: faces that meet share a leaf
+    from ffmg_addon.geometry.broad import leaf_pairs, octree_leaves
+
+    v, f = _sliver_fan(500, seed=5)
+    v = np.concatenate([v, _two_grids(6, (0.03, 0.02, 0.0))[0] * 0.1])
+    f = np.concatenate([f, _two_grids(6, (0.03, 0.02, 0.0))[1] + 1500])
+    truth = brute_force_intersections(v, f)
+    keys = []
+    for faces, starts in octree_leaves(v[f], leaf_size=8):
+        assert np.all(np.diff(starts) > 0) and starts[0] == 0
+        for i, j in leaf_pairs(faces, starts, pair_budget=1000):
+            keys.append(np.minimum(i, j) * len(f) + np.maximum(i, j))
+    have = np.unique(np.concatenate(keys))
+    assert np.isin(truth[:, 0] * len(f) + truth[:, 1], have).all()
 
 
 # ---------------------------------------------------------------------------------------
