@@ -506,9 +506,10 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         plan.add("main", (c, "hull"), dict(base, method="hull"), overhead=2.0)
         if cgal_ok:
             plan.add("main", (c, "cgal"), dict(base, method="cgal", alpha_div=20.0), overhead=2.5)
-        # overhead: the metrics (exact self-intersections of a foil of 10k-20k vertices whose
-        # faces may span a cup's mouth or a dumbbell's neck take tens of seconds)
-        plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0 if q else 45.0, budget=ffmg_budget)
+        # overhead: the metrics of a foil of 10k-20k vertices, long faces across a cup's mouth or a
+        # dumbbell's neck included: 1-2 s measured, ~6 s for the worst foils seen (exact
+        # self-intersections with the octree broad phase; they took tens of seconds before it)
+        plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0 if q else 15.0, budget=ffmg_budget)
     if not a.no_optics:
         # (arguments, nominal seconds measured here): with bpy the script also times Blender's BVHTree and
         # the cast_rays operator; repeat 1 because its default of 3 takes ~80 s at 200k rays.
