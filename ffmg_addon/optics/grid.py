@@ -17,6 +17,8 @@ rays of that band's lower threshold or more pass.
 
 from __future__ import annotations
 
+import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -176,19 +178,54 @@ def _pieces(records, include_incoming: bool):
     return single, v & ~single
 
 
-def _bin_single(records, grid, idx, counts, plen, chunk=RAY_CHUNK):
+# Binning runs on two threads (numpy releases the GIL in its loops; on two cores ~1.4× faster)
+# for at least THREAD_MIN_RAYS rays on grids of at most THREAD_MAX_CELLS cells (each thread
+# keeps its own counts and difference arrays).
+THREAD_MIN_RAYS = 50_000
+THREAD_MAX_CELLS = 1 << 23
+
+
+def _binning_threads(n_rays: int, grid) -> int:
+    if n_rays < THREAD_MIN_RAYS or grid.size > THREAD_MAX_CELLS:
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def _bin_single(records, grid, idx, counts, plen, chunk=RAY_CHUNK, threads=None):
+    """Bin the one-piece rays idx into counts (and plen), ``chunk`` rays per call. On two threads
+    each chunk is halved and each thread bins its halves into arrays of its own, added at the
+    end: the counts are the same; path lengths are summed in another order (rounding level)."""
+    threads = _binning_threads(len(idx), grid) if threads is None else threads
     every = len(idx) == len(records)  # idx is then 0, 1, …: slices, no copies
-    for s in range(0, len(idx), chunk):
-        sel = slice(s, min(s + chunk, len(idx))) if every else idx[s : s + chunk]
-        bin_rays(
-            records.hit[sel],
-            records.direction[sel],
-            0.0,
-            np.inf,
-            grid,
-            with_lengths=plen is not None,
-            out=(counts, plen),
-        )
+    step = chunk if threads < 2 else max(1, min(chunk // 2, -(-len(idx) // 2)))  # balanced halves
+    parts = [slice(s, min(s + step, len(idx))) if every else idx[s : s + step] for s in range(0, len(idx), step)]
+    lengths = plen is not None
+
+    def work(out, mine, errors=None):
+        try:
+            for sel in mine:
+                bin_rays(records.hit[sel], records.direction[sel], 0.0, np.inf, grid, with_lengths=lengths, out=out)
+        except BaseException as exc:  # re-raised in the caller's thread
+            if errors is None:
+                raise
+            errors.append(exc)
+
+    if threads < 2 or len(parts) < 2:
+        work((counts, plen), parts)
+        return
+    other = (np.zeros_like(counts), np.zeros_like(plen) if lengths else None)
+    errors = []
+    helper = threading.Thread(target=work, args=(other, parts[1::2], errors), name="ffmg-binning")
+    helper.start()
+    try:
+        work((counts, plen), parts[0::2])
+    finally:
+        helper.join()
+    if errors:
+        raise errors[0]
+    counts += other[0]
+    if lengths:
+        plen += other[1]
 
 
 def _path_lengths(records, grid: GridSpec, include_incoming: bool) -> np.ndarray:

@@ -239,3 +239,29 @@ def test_clip_to_box_matches_the_slab_method_ray_by_ray():
             u, v = (lo[k] - o[i, k]) / d[i, k], (hi[k] - o[i, k]) / d[i, k]
             a, b = max(a, min(u, v)), min(b, max(u, v))
         assert (ta[i] > tb[i]) if a > b else (ta[i] == a and tb[i] == b), i
+
+
+@pytest.mark.parametrize("threads, chunk", [(2, 1 << 18), (2, 777), (1, 777)])
+def test_binning_on_two_threads_matches_the_walk(threads, chunk):
+    """The density grid binned on two threads (each into its own arrays, added at the end) or
+    in small chunks: every ray once per cell it passes, as the reference cell walk says, and
+    the path lengths to rounding."""
+    from ffmg_addon.optics import grid as grid_mod
+
+    s = MirrorSurface("SPHERICAL", 2.0, 1.0)
+    rays = make_rays(aperture_for_surface(s), [Source(6000)], "RANDOM", 3)
+    rec = RayRecords.from_trace(rays.origins, rays.source, trace_surface(s, rays.origins, rays.directions))
+    lo, hi = convergence_bounds(rec, padding=0.1)
+    grid = make_grid(lo, hi, 24)
+    want_c = np.zeros(grid.size, dtype=np.int64)
+    want_l = np.zeros(grid.size)
+    v = rec.valid
+    for _, c, L in traverse(rec.hit[v], rec.direction[v], 0.0, np.inf, grid):
+        want_c += np.bincount(c.astype(np.intp), minlength=grid.size)
+        want_l += np.bincount(c.astype(np.intp), weights=L, minlength=grid.size)
+    counts = np.zeros(grid.size, dtype=np.int64)
+    plen = np.zeros(grid.size)
+    grid_mod._bin_single(rec, grid, np.flatnonzero(v), counts, plen, chunk=chunk, threads=threads)
+    assert want_c.sum() > 10 * len(rec)
+    assert np.array_equal(counts, want_c)
+    assert np.allclose(plen, want_l, rtol=0, atol=1e-9 * grid.cell)
