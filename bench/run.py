@@ -517,7 +517,7 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         for args, nominal in runs:
             plan.add("optics", tuple(args), {"kind": "optics", "args": args}, overhead=nominal)
     if not a.no_scaling:
-        scale_budget = 2.0 if q else 25.0
+        scale_budget = 2.0 if q else 240.0  # the big cases run their 200 iterations when the global budget allows
         sample = 20_000
 
         def size_case(n):
