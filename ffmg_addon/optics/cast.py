@@ -8,6 +8,9 @@ records plus the density grid and the focal body.
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -21,6 +24,7 @@ from .rebounce import MirrorBound
 from .records import RayRecords
 from .sources import aperture_for_points, aperture_for_surface, default_sources, make_rays
 from .trace import (
+    TraceResult,
     exact_similarity,
     result_to_world,
     similarity_scale,
@@ -192,6 +196,37 @@ def trace_mesh_world(
     return trace_in_chunks(rays.origins, rays.directions, rays.source, chunk, params.max_memory_mb)
 
 
+# The exact surface is traced on two threads (numpy releases the GIL in its loops) for at least
+# this many rays: each half is traced alone, the results joined (bit for bit the one-thread trace).
+THREAD_MIN_RAYS = 100_000
+
+
+def _trace_surface_parallel(surface, o, d, max_bounces):
+    if len(o) < THREAD_MIN_RAYS or (os.cpu_count() or 1) < 2:
+        return trace_surface(surface, o, d, max_bounces)
+    half = len(o) // 2
+    out, errors = {}, []
+
+    def second():
+        try:
+            out["b"] = trace_surface(surface, o[half:], d[half:], max_bounces)
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    helper = threading.Thread(target=second, name="ffmg-trace")
+    helper.start()
+    try:
+        a = trace_surface(surface, o[:half], d[:half], max_bounces)
+    finally:
+        helper.join()
+    if errors:
+        raise errors[0]
+    b = out["b"]
+    return TraceResult(
+        **{f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)]) for f in dataclasses.fields(TraceResult)}
+    )
+
+
 def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):
     """World-space RayRecords of the exact surface (traced in its local frame)."""
     params = params or RayParams()
@@ -205,7 +240,7 @@ def trace_surface_world(surface, matrix=None, params: RayParams | None = None, e
         raise OpticsError("The mirror's transform scales unevenly or shears: apply its scale first")
 
     def chunk(o, d):
-        res = trace_surface(surface, o, d, params.max_bounces)
+        res = _trace_surface_parallel(surface, o, d, params.max_bounces)
         if world:
             return result_to_world(res, matrix), transform_points(exact_similarity(matrix), o)
         return res, o

@@ -89,3 +89,28 @@ def test_ten_million_rays_fit_the_default_memory_limit():
     from ffmg_addon.optics.grid import grid_memory_bytes
 
     assert tracing_bytes(10**7) + grid_memory_bytes((80, 80, 128)) < RayParams().max_memory_mb * 2**20
+
+
+@pytest.mark.parametrize("shape, k", [("SPHERICAL", 0.0), ("CONIC", -2.5)])
+def test_two_thread_trace_is_the_one_thread_trace(monkeypatch, shape, k):
+    """The exact surface traced in two halves on two threads and joined gives the very records of
+    one trace on one thread (every field, bit for bit), off-axis light and a world transform
+    included."""
+    from ffmg_addon.optics import cast as cast_mod
+
+    s = MirrorSurface(shape, 2.0, 1.2, conic_constant=k)
+    m = np.eye(4)
+    m[:3, 3] = (0.3, -0.2, 1.5)
+    c, sn = np.cos(0.4), np.sin(0.4)
+    m[:3, :3] = [[c, -sn, 0], [sn, c, 0], [0, 0, 1]]
+    params = RayParams(ray_count=3001, max_bounces=4)
+    extra = [Source(999, field_angle=3.0, azimuth=40.0)]
+
+    def records(threshold):
+        monkeypatch.setattr(cast_mod, "THREAD_MIN_RAYS", threshold)
+        return cast_mod.trace_surface_world(s, m, params, extra)
+
+    one, two = records(10**9), records(10)
+    for name in ("origin", "hit", "direction", "valid", "source", "segment", "bounces", "path"):
+        assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True), name
+    assert two.valid.mean() > 0.9
