@@ -88,16 +88,10 @@ def trace_in_chunks(origins, directions, source, trace_chunk, max_memory_mb: flo
         w = max(1, min(width, seen))
         if w > 1:
             check_memory(tracing_bytes(n, w), f"Recording {w} bounces of {n:,} rays", max_memory_mb)
-        return RayRecords(
-            origin=o_rec,
-            hit=res.hit,
-            direction=res.direction,
-            valid=res.valid,
-            source=np.asarray(source, dtype=np.int32),
-            segment=res.segment.astype(np.int32),
-            bounces=res.bounces,
-            path=res.path if w == width else res.path[:, :w].copy(),
-        )
+        records = RayRecords.from_trace(o_rec, source, res)
+        if w < width:  # keep only the bounces seen
+            records.path = res.path[:, :w].copy()
+        return records
     hit = np.full((n, 3), np.nan)
     valid = np.zeros(n, dtype=bool)
     segment = np.full(n, -1, dtype=np.int32)
