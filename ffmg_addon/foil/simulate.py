@@ -642,8 +642,9 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     a, b = x[e[cand, 0]], x[e[cand, 1]]
     length = np.zeros(len(e))
     length[cand] = np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
-    cand = cand[length[cand] > 2.0 * params.snapping_tolerance]
-    _, near = work.tree.query(0.5 * (x[e[cand, 0]] + x[e[cand, 1]]))
+    over = length[cand] > 2.0 * params.snapping_tolerance
+    cand = cand[over]
+    _, near = work.tree.query(0.5 * (a[over] + b[over]))
     long_ = cand[length[cand] > 2.0 * work.spacing[near]]
     if len(long_) == 0:
         return 0
