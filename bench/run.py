@@ -380,6 +380,10 @@ class Plan:
                 continue
             left = sum(c[3] for j, c in enumerate(self.cases) if j >= i and first[j])
             share = self.clock.share(nominal, left)
+            if not budget:
+                # A case without an FFMG budget (the hull, CGAL) takes seconds: it runs whenever the
+                # time left holds it, whatever the long cases after it are owed.
+                share = min(nominal, max(self.clock.remaining(), 0.0))
             if task.get("kind") == "optics":
                 res = run_optics(task, max(share, 0.5 * nominal), max(20.0, self.clock.remaining() + 30.0))
             elif share < 0.5 * overhead or (budget and share - overhead < min(2.0, 0.25 * budget)):
