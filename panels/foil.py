@@ -26,7 +26,11 @@ PARAMETER_GROUPS = (
         ("deformation_tolerance", "m_tol", "deformation_max_iterations", "dt", "adaptive_time_step"),
     ),
     ("Smoothing and Damping", "FFMG_PT_foil_smoothing", ("smoothing_iterations", "smoothing_tol", "damping_factor")),
-    ("Elasticity", "FFMG_PT_foil_elasticity", ("stiffness", "strain_factor", "max_strain", "distance_factor_strength")),
+    (
+        "Elasticity",
+        "FFMG_PT_foil_elasticity",
+        ("stiffness", "strain_factor", "max_strain", "tension_only", "distance_factor_strength"),
+    ),
 )
 
 

@@ -26,18 +26,30 @@ def face_incidence(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(3 * nf), (faces.ravel(), np.repeat(np.arange(nf), 3))), shape=(n_vertices, nf))
 
 
-def strain_force(strain: np.ndarray, stiffness: float, max_strain: float, strain_factor: float):
+def strain_force(
+    strain: np.ndarray, stiffness: float, max_strain: float, strain_factor: float, tension_only: bool = False
+):
     """Edge force magnitude g(s) and its slope g'(s): k·s up to |s| = max_strain, then the slope
-    grows to k·strain_factor (strain stiffening), continuous at the threshold."""
+    grows to k·strain_factor (strain stiffening), continuous at the threshold.
+
+    tension_only: an edge shorter than its rest length (s < 0) is slack, g = g' = 0. A foil is a
+    membrane: under compression it wrinkles rather than pushing back, so the contraction that
+    shortens the foil's edges meets no resistance, only stretching does.
+    """
     a = np.abs(strain)
     over = a > max_strain
     g = np.where(over, np.sign(strain) * (max_strain + strain_factor * (a - max_strain)), strain) * stiffness
     dg = np.where(over, stiffness * strain_factor, stiffness)
+    if tension_only:
+        slack = strain < 0
+        g = np.where(slack, 0.0, g)
+        dg = np.where(slack, 0.0, dg)
     return g, dg
 
 
-def elastic_forces(x, edges, rest, S, stiffness, max_strain, strain_factor):
-    """f_elastic,i = Σ_j k_ij (|u_j-u_i| - L_ij)/L_ij · (u_j-u_i)/|u_j-u_i|, with strain stiffening.
+def elastic_forces(x, edges, rest, S, stiffness, max_strain, strain_factor, tension_only=False):
+    """f_elastic,i = Σ_j k_ij (|u_j-u_i| - L_ij)/L_ij · (u_j-u_i)/|u_j-u_i|, with strain stiffening;
+    with ``tension_only`` only the stretched edges (|u_j-u_i| > L_ij) contribute.
 
     Returns (forces V×3, kappa E): kappa bounds the edge's tangent stiffness (for the CFL bound).
     """
@@ -45,7 +57,7 @@ def elastic_forces(x, edges, rest, S, stiffness, max_strain, strain_factor):
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     safe = np.maximum(length, 1e-300)
     strain = (length - rest) / rest
-    g, dg = strain_force(strain, stiffness, max_strain, strain_factor)
+    g, dg = strain_force(strain, stiffness, max_strain, strain_factor, tension_only)
     f_edge = d * (g / safe)[:, None]
     kappa = np.maximum(dg / rest, np.abs(g) / safe)
     return S @ f_edge, kappa
@@ -99,14 +111,14 @@ def gershgorin_rates(kappa, edges, n_vertices, damping):
     return 2.0 * s / damping
 
 
-def stiffness_matrix(x, edges, rest, stiffness, max_strain, strain_factor):
+def stiffness_matrix(x, edges, rest, stiffness, max_strain, strain_factor, tension_only=False):
     """Dense 3V×3V tangent stiffness K = -∂f/∂u (for tests and small systems only)."""
     n = len(x)
     K = np.zeros((3 * n, 3 * n))
     d = x[edges[:, 1]] - x[edges[:, 0]]
     length = np.linalg.norm(d, axis=1)
     strain = (length - rest) / rest
-    g, dg = strain_force(strain, stiffness, max_strain, strain_factor)
+    g, dg = strain_force(strain, stiffness, max_strain, strain_factor, tension_only)
     e = d / length[:, None]
     for k, (i, j) in enumerate(edges):  # small systems only (tests)
         ee = np.outer(e[k], e[k])

@@ -238,6 +238,12 @@ class FoilParams:
         soft_min=0.5,
         soft_max=1.0,
     )
+    tension_only: bool = param(
+        True,
+        "Edges resist stretching only: an edge shorter than its rest length goes slack, as a real "
+        "foil wrinkles instead of pushing back. Off: the paper's formula for both signs of the "
+        "strain, so compressed edges push outward and hold the foil off the concavities",
+    )
     test_vertex_count: int = param(
         3,
         "Number of foil vertices whose pressure, elastic and total forces and displacement are "

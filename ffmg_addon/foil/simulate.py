@@ -446,7 +446,14 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
         cross, farea, _ = forces.face_geometry(x, f)
     varea = forces.vertex_areas(farea, work.T)
     f_el, kappa = forces.elastic_forces(
-        x, work.edges, state.rest, work.S, params.stiffness, params.max_strain, params.strain_factor
+        x,
+        work.edges,
+        state.rest,
+        work.S,
+        params.stiffness,
+        params.max_strain,
+        params.strain_factor,
+        params.tension_only,
     )
     local = None
     if params.pressure_mode == "LOCAL_COM":

@@ -39,6 +39,22 @@ def test_strain_stiffening_beyond_max_strain():
     assert f[0] == pytest.approx([0, -0.005, 0])
 
 
+def test_tension_only_edges_go_slack_under_compression():
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    edges = np.array([[0, 1]])
+    S = forces.edge_incidence(edges, 2)
+    # compressed (rest 6, length 3; and rest 3.5, strain -1/7 inside max_strain): no force, no stiffness
+    for rest in (6.0, 3.5):
+        f, kappa = forces.elastic_forces(x, edges, np.array([rest]), S, 0.01, 0.7, 10.0, tension_only=True)
+        assert np.array_equal(f, np.zeros((2, 3)))
+        assert kappa[0] == 0.0
+    # stretched edges are untouched: rest 1, strain 2 as above, and rest 2, strain 0.5
+    f, kappa = forces.elastic_forces(x, edges, np.array([1.0]), S, 0.01, 0.7, 10.0, tension_only=True)
+    assert f[0] == pytest.approx([0, 0.137, 0]) and kappa[0] == pytest.approx(0.1)
+    f, kappa = forces.elastic_forces(x, edges, np.array([2.0]), S, 0.01, 0.7, 10.0, tension_only=True)
+    assert f[0] == pytest.approx([0, 0.005, 0]) and kappa[0] == pytest.approx(0.005)
+
+
 def test_elastic_forces_tetrahedron_balance_and_value():
     e = _edges(TET_FACES, 4)
     S = forces.edge_incidence(e, 4)
@@ -98,8 +114,9 @@ def test_laplacian_smoothing_paper_form():
     assert np.array_equal(y[1:], TET[1:])
 
 
+@pytest.mark.parametrize("tension_only", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_cfl_gershgorin_bounds_the_spectrum(seed):
+def test_cfl_gershgorin_bounds_the_spectrum(seed, tension_only):
     rng = np.random.default_rng(seed)
     x = TET + rng.normal(scale=0.1, size=TET.shape)
     # an octahedron-ish small system: the tetrahedron plus noise, strained edges
@@ -107,10 +124,10 @@ def test_cfl_gershgorin_bounds_the_spectrum(seed):
     rest = np.linalg.norm(TET[e[:, 1]] - TET[e[:, 0]], axis=1) * rng.uniform(0.6, 1.4, len(e))
     k, ms, sf = 0.05, 0.3, 10.0
     S = forces.edge_incidence(e, 4)
-    _, kappa = forces.elastic_forces(x, e, rest, S, k, ms, sf)
+    _, kappa = forces.elastic_forces(x, e, rest, S, k, ms, sf, tension_only)
     c = rng.uniform(0.5, 2.0, 4)  # per-vertex damping
     rates = forces.gershgorin_rates(kappa, e, 4, c)
-    K = forces.stiffness_matrix(x, e, rest, k, ms, sf)
+    K = forces.stiffness_matrix(x, e, rest, k, ms, sf, tension_only)
     cm = np.repeat(1.0 / np.sqrt(c), 3)
     lam = np.linalg.eigvalsh(cm[:, None] * K * cm[None, :])  # spectrum of C^-1 K
     top = np.abs(lam).max()
@@ -122,14 +139,15 @@ def test_cfl_gershgorin_bounds_the_spectrum(seed):
     for j in range(12):
         dx = np.zeros(12)
         dx[j] = h
-        fp, _ = forces.elastic_forces(x + dx.reshape(4, 3), e, rest, S, k, ms, sf)
-        fm, _ = forces.elastic_forces(x - dx.reshape(4, 3), e, rest, S, k, ms, sf)
+        fp, _ = forces.elastic_forces(x + dx.reshape(4, 3), e, rest, S, k, ms, sf, tension_only)
+        fm, _ = forces.elastic_forces(x - dx.reshape(4, 3), e, rest, S, k, ms, sf, tension_only)
         J[:, j] = (fp - fm).ravel() / (2 * h)
     assert np.allclose(-J, K, atol=1e-6)
 
 
+@pytest.mark.parametrize("tension_only", [True, False])
 @pytest.mark.parametrize("stiffness", [3.0, 10.0])
-def test_clamped_time_step_converges_to_force_balance(stiffness):
+def test_clamped_time_step_converges_to_force_balance(stiffness, tension_only):
     """Paper eq. (dynamicElastPress): at rest (du/dt = 0) the foil is where f_elastic + f_pressure
     = 0. With dt far past the CFL bound the step is clamped, and a converged foil must still be at
     that balance. The forces are recomputed here from the final positions by the hand-checked
@@ -141,6 +159,7 @@ def test_clamped_time_step_converges_to_force_balance(stiffness):
     p = FoilParams(
         subdivision_level=2,
         stiffness=stiffness,
+        tension_only=tension_only,
         pr_in=0.9,
         apply_snapping=False,
         refine_contact=False,
@@ -155,14 +174,16 @@ def test_clamped_time_step_converges_to_force_balance(stiffness):
     x, f = st.vertices, st.faces
     e = _edges(f, len(x))
     f_el, _ = forces.elastic_forces(
-        x, e, st.rest, forces.edge_incidence(e, len(x)), stiffness, p.max_strain, p.strain_factor
+        x, e, st.rest, forces.edge_incidence(e, len(x)), stiffness, p.max_strain, p.strain_factor, tension_only
     )
     pressure = (p.pr_in - p.pr_out) * p.pressure_scaling_factor
     f_pr = forces.pressure_forces(x, f, forces.face_incidence(f, len(x)), pressure, "GLOBAL_COM", np.zeros(3))
     free = ~st.fixed
     assert free.sum() > 30
     residual = np.linalg.norm((f_el + f_pr)[free], axis=1).max()
-    assert residual < 1e-5 * np.linalg.norm(f_pr[free], axis=1).max()
+    # (1e-4: a slack edge's force has a kink at its rest length, where the reversal damping can
+    # shrink a vertex's steps below the tolerance a little before the balance is exact)
+    assert residual < 1e-4 * np.linalg.norm(f_pr[free], axis=1).max()
     # and the foil did contract: free vertices well inside the octahedron |x|₁ ≤ 1, short of c
     l1 = np.abs(x[free]).sum(axis=1)
     assert l1.max() < 0.99 and l1.mean() < 0.9

@@ -26,5 +26,6 @@ scene.ffmg.apply_snapping = True
 scene.ffmg.stiffness = 0.01
 scene.ffmg.strain_factor = 10.0
 scene.ffmg.max_strain = 0.7
+scene.ffmg.tension_only = True
 scene.ffmg.test_vertex_count = 3
 scene.ffmg.distance_factor_strength = 1.0
