@@ -317,7 +317,10 @@ def bin_rays(
     groups, walk = {}, []
     for start in range(0, n_all, ray_chunk):
         sl = slice(start, min(start + ray_chunk, n_all))
-        o, d, t0c, t1c = o_all[sl], d_all[sl], t0_all[sl], t1_all[sl]
+        # Column-major copies (transposed views of (3, n) arrays): every per-ray step reads
+        # whole coordinates o[:, x], d[:, x], then contiguous.
+        o, d = np.ascontiguousarray(o_all[sl].T).T, np.ascontiguousarray(d_all[sl].T).T
+        t0c, t1c = t0_all[sl], t1_all[sl]
         ta, tb = clip_to_box(o, d, t0c, t1c, lo, hi)
         live = tb - ta > eps
         ax, ay, az = np.abs(d[:, 0]), np.abs(d[:, 1]), np.abs(d[:, 2])
@@ -371,55 +374,86 @@ def _group(acc, o, d, ta, tb, lo, cell, shape, min_length, tol, budget):
     na, nb, nc = shape[a], shape[b], shape[c]
     K1 = na + 1
 
+    # Everything below is formed in float64, integers included (exact far below 2⁵³), with no
+    # masked ufuncs or np.where on the flips: with rays going both ways those masks are random,
+    # and the branchy forms cost several times the arithmetic ones (same values, bit for bit).
     def cells(x, t):  # coordinate x of o + t·d, in cells from the grid's corner
-        return (o[:, x] + t * d[:, x] - lo[x]) / cell
+        v = t * d[:, x]
+        v += o[:, x]
+        v -= lo[x]
+        v /= cell
+        return v
 
     s_in, s_out = cells(a, ta), cells(a, tb)
-    if neg:
-        np.subtract(na, s_in, out=s_in)
-        np.subtract(na, s_out, out=s_out)
-    np.clip(s_in, 0.0, na, out=s_in)
-    np.clip(s_out, 0.0, na, out=s_out)
+    for v in (s_in, s_out):
+        if neg:
+            np.subtract(na, v, out=v)
+        np.maximum(v, 0.0, out=v)  # = np.clip(v, 0, na), twice as fast
+        np.minimum(v, na, out=v)
     db, dc = d[:, b], d[:, c]
     fb, fc = db < 0, dc < 0
+    sgn_b, sgn_c = fb * -2.0, fc * -2.0
+    sgn_b += 1.0  # −1 where flipped, else 1
+    sgn_c += 1.0
+    off_b, off_c = fb * float(nb), fc * float(nc)
 
-    def lateral(x, t, flip, nv):  # flipped lateral coordinate, clipped to the box
+    def lateral(x, t, sgn, off, nv):  # flipped lateral coordinate (nv − v = −v + nv exactly), clipped to the box
         v = cells(x, t)
-        np.subtract(nv, v, out=v, where=flip)
-        return np.clip(v, 0.0, nv, out=v)
+        v *= sgn
+        v += off
+        np.maximum(v, 0.0, out=v)
+        return np.minimum(v, nv, out=v)
 
-    X_in, X_out = lateral(b, ta, fb, nb), lateral(b, tb, fb, nb)
-    Y_in, Y_out = lateral(c, ta, fc, nc), lateral(c, tb, fc, nc)
+    X_in, X_out = lateral(b, ta, sgn_b, off_b, nb), lateral(b, tb, sgn_b, off_b, nb)
+    Y_in, Y_out = lateral(c, ta, sgn_c, off_c, nc), lateral(c, tb, sgn_c, off_c, nc)
     da = np.abs(d[:, a])
-    gx, gy = np.abs(db) / da, np.abs(dc) / da
+    gx, gy = np.abs(db), np.abs(dc)
+    gx /= da
+    gy /= da
     w = cell / da
-    fxi, fyi = np.floor(X_in).astype(np.int64), np.floor(Y_in).astype(np.int64)
+    fxi, fyi = np.floor(X_in), np.floor(Y_in)
     ix0, iy0 = np.minimum(fxi, nb - 1), np.minimum(fyi, nc - 1)
     movx, movy = gx > 0, gy > 0
-    nx = np.where(movx, np.maximum(0, np.minimum(np.ceil(X_out).astype(np.int64) - 1, nb - 1) - fxi), 0)
-    ny = np.where(movy, np.maximum(0, np.minimum(np.ceil(Y_out).astype(np.int64) - 1, nc - 1) - fyi), 0)
+
+    def n_crossed(v_out, fv, mov, nv):  # inner walls crossed: max(0, min(⌈v_out⌉ − 1, nv − 1) − ⌊v_in⌋) if moving
+        k = np.ceil(v_out)
+        k -= 1.0
+        np.minimum(k, nv - 1, out=k)
+        k -= fv
+        np.maximum(k, 0.0, out=k)
+        k *= mov
+        return k
+
+    nx_f, ny_f = n_crossed(X_out, fxi, movx, nb), n_crossed(Y_out, fyi, movy, nc)
+    nx, ny = nx_f.astype(np.int64), ny_f.astype(np.int64)
     # Flat index (in this group's (b, c, a-slab) layout) of a flipped column: base + x̃·sx + ỹ·sy.
     SXc = nc * K1
-    sx = np.where(fb, -SXc, SXc)
-    sy = np.where(fc, -K1, K1)
-    base = np.where(fb, (nb - 1) * SXc, 0)
-    base += np.where(fc, (nc - 1) * K1, 0)
+    sx, sy = sgn_b * float(SXc), sgn_c * float(K1)
+    base = fb * float((nb - 1) * SXc)
+    base += fc * float((nc - 1) * K1)
     with np.errstate(divide="ignore", invalid="ignore"):
         hx = np.where(movx, 1.0 / gx, 0.0)
         hy = np.where(movy, 1.0 / gy, 0.0)
         rx = np.where(movx, gy / gx, 0.0)  # ΔY per x crossing
         ry = np.where(movy, gx / gy, 0.0)  # ΔX per y crossing
-    mx1, my1 = fxi + 1, fyi + 1  # the first wall crossed along x, along y
-    sx1 = s_in + (mx1 - X_in) * hx
-    sy1 = s_in + (my1 - Y_in) * hy
-    qx1 = Y_in + (mx1 - X_in) * rx  # Y at the first x crossing
-    qy1 = X_in + (my1 - Y_in) * ry
+    mx1, my1 = fxi + 1.0, fyi + 1.0  # the first wall crossed along x, along y
+    ex, ey = mx1 - X_in, my1 - Y_in
+    sx1 = ex * hx
+    sx1 += s_in
+    sy1 = ey * hy
+    sy1 += s_in
+    qx1 = ex * rx  # Y at the first x crossing
+    qx1 += Y_in
+    qy1 = ey * ry
+    qy1 += X_in
     # Crossings too near the entry or the exit, and very short chords, go to the walk.
     n = len(o)
     skip = s_out - s_in < 4 * tol
     hasx, hasy = nx > 0, ny > 0
-    lastx = sx1 + (nx - 1) * hx
-    lasty = sy1 + (ny - 1) * hy
+    lastx = (nx_f - 1.0) * hx
+    lastx += sx1
+    lasty = (ny_f - 1.0) * hy
+    lasty += sy1
     skip |= hasx & ((sx1 - s_in < tol) | (s_out - lastx < tol))
     skip |= hasy & ((sy1 - s_in < tol) | (s_out - lasty < tol))
     # Rays that need the walk's own arithmetic: a lateral slope so small that the rounding
@@ -430,8 +464,10 @@ def _group(acc, o, d, ta, tb, lo, cell, shape, min_length, tol, budget):
     skip |= hasy & (eps_c * np.maximum(hy, np.maximum(ry, 1.0)) > tol / 8)
     for v, mov, nv in ((X_in, movx, nb), (X_out, movx, nb), (Y_in, movy, nc), (Y_out, movy, nc)):
         skip |= mov & (v > 0.5) & (v < nv - 0.5) & (np.abs(v - np.round(v)) < tol)
-    bx = base + mx1 * sx
-    by = base + my1 * sy
+    bx = mx1 * sx
+    bx += base
+    by = my1 * sy
+    by += base
     fl_x = _pass(acc, nx, sx1, hx, qx1, rx, bx, sx, sy, w, tol, 1, skip, budget)
     skip |= fl_x
     fl_y = _pass(acc, ny, sy1, hy, qy1, ry, by, sy, sx, w, tol, 1, skip, budget)
@@ -442,16 +478,21 @@ def _group(acc, o, d, ta, tb, lo, cell, shape, min_length, tol, budget):
     ok = ~skip
     e_s = max(min_length, 1e-12) * da
     col0 = base + ix0 * sx + iy0 * sy
-    col1 = base + (ix0 + nx) * sx + (iy0 + ny) * sy
-    k_a = np.clip(np.floor(s_in + e_s).astype(np.int64), 0, na)
-    k_b = np.clip(np.ceil(s_out - e_s).astype(np.int64), 0, na)
+    col1 = base + (ix0 + nx_f) * sx + (iy0 + ny_f) * sy
+
+    def clipped(v, top):  # np.clip(v, 0, top), in place
+        np.maximum(v, 0.0, out=v)
+        return np.minimum(v, top, out=v)
+
+    k_a = clipped(np.floor(s_in + e_s), na)
+    k_b = clipped(np.ceil(s_out - e_s), na)
     wi = wv = None
     if with_lengths:
-        ki = np.clip(np.floor(s_in).astype(np.int64), 0, na - 1)
-        ko = np.clip(np.floor(s_out).astype(np.int64), 0, na - 1)
+        ki = clipped(np.floor(s_in), na - 1)
+        ko = clipped(np.floor(s_out), na - 1)
         fi, fo = (s_in - ki) * w, (s_out - ko) * w
-        i0, i1 = (col0 + ki)[ok], (col1 + ko)[ok]
+        i0, i1 = (col0 + ki)[ok].astype(np.intp), (col1 + ko)[ok].astype(np.intp)
         wi = np.concatenate([i0, i0 + 1, i1, i1 + 1])
         wv = np.concatenate([(w - fi)[ok], fi[ok], -(w - fo)[ok], -fo[ok]])
-    acc.direct((col0 + k_a)[ok], (col1 + k_b)[ok], wi, wv)
+    acc.direct((col0 + k_a)[ok].astype(np.intp), (col1 + k_b)[ok].astype(np.intp), wi, wv)
     return np.flatnonzero(skip)
