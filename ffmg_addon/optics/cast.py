@@ -216,9 +216,21 @@ def _trace_surface_parallel(surface, o, d, max_bounces):
     if errors:
         raise errors[0]
     b = out["b"]
-    return TraceResult(
-        **{f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)]) for f in dataclasses.fields(TraceResult)}
-    )
+    width = max(a.path.shape[1], b.path.shape[1])  # a half whose rays all bounced once has a narrower path
+
+    def widened(res):
+        if res.path.shape[1] == width:
+            return res.path
+        wider = np.full((len(res.path), width, 3), np.nan)
+        wider[:, : res.path.shape[1]] = res.path
+        return wider
+
+    fields = {
+        f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)])
+        for f in dataclasses.fields(TraceResult)
+        if f.name != "path"
+    }
+    return TraceResult(path=np.concatenate([widened(a), widened(b)]), **fields)
 
 
 def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):

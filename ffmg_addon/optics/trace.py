@@ -110,7 +110,8 @@ class TraceResult:
     direction: np.ndarray  # (N, 3) unit direction after the last reflection (incoming d if none)
     bounces: np.ndarray  # (N,) int: reflections
     segment: np.ndarray  # (N,) int: segment of the first hit (−1 if none)
-    path: np.ndarray  # (N, max_bounces, 3): hit points in order, NaN past the last
+    path: np.ndarray  # (N, 1 or max_bounces, 3): hit points in order, NaN past the last (one wide
+    # when no ray bounced twice)
     first_normal: np.ndarray  # (N, 3) unit normal at the first hit (NaN if none)
     truncated: np.ndarray  # (N,) bool: still meets the mirror after max_bounces
 
@@ -128,20 +129,21 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
     """
     if max_bounces < 1:
         raise OpticsError(f"max_bounces must be at least 1, got {max_bounces}")
-    o = np.array(origins, dtype=float)
-    d = np.array(dirs, dtype=float)
-    d /= row_norms(d)[:, None]
+    o = np.asarray(origins, dtype=float)  # only read
+    d = np.asarray(dirs, dtype=float)
+    d = d / row_norms(d)[:, None]  # a new array: the caller's is left alone
     n_rays = len(o)
-    path = np.full((n_rays, max_bounces, 3), np.nan)
+    # ``path`` is one hit wide until some ray meets the mirror again (then max_bounces wide), and
+    # the per-ray fields are filled in only where they are not simply the first bounce's arrays.
+    path = np.full((n_rays, 1, 3), np.nan)
     bounces = np.zeros(n_rays, dtype=np.int64)
-    segment = np.full(n_rays, -1, dtype=np.int64)
-    first_normal = np.full((n_rays, 3), np.nan)
+    segment = first_normal = None
     truncated = np.zeros(n_rays, dtype=bool)
     active = np.arange(n_rays)
     cur_o, cur_d = o, d  # read only: every step replaces them
     on_surface = np.zeros(n_rays, dtype=bool)
     last = np.full(n_rays, -1, dtype=np.int64)
-    final_d = d.copy()
+    final_d = d  # misses keep their incoming direction; every write comes after its ray was read
     for b in range(max_bounces + 1):
         if len(active) == 0:
             break
@@ -160,28 +162,39 @@ def trace(intersector, origins, dirs, max_bounces: int = 4, cannot_return=None) 
             truncated[active[got]] = True
             break
         if b == 0 and got.all():  # every ray hits: whole arrays, no gathers or scatters
-            path[:, 0] = hit
+            path = hit.reshape(n_rays, 1, 3)  # hit is not written to again
             bounces += 1
             new_d = reflect(cur_d, nrm)
-            final_d[:] = new_d
-            segment[:] = seg
-            first_normal[:] = nrm
+            final_d = new_d
+            segment = seg
+            first_normal = nrm
             cur_o, cur_d = hit, new_d
             on_surface = np.ones(n_rays, dtype=bool)
             last = face
             continue
         idx = active[got]
+        if len(idx) == 0:
+            break
+        if b >= path.shape[1]:
+            wider = np.full((n_rays, max_bounces, 3), np.nan)
+            wider[:, : path.shape[1]] = path
+            path = wider
         path[idx, b] = hit[got]
         bounces[idx] += 1
         new_d = reflect(cur_d[got], nrm[got])
         final_d[idx] = new_d
         if b == 0:
+            segment = np.full(n_rays, -1, dtype=np.int64)
+            first_normal = np.full((n_rays, 3), np.nan)
             segment[idx] = seg[got]
             first_normal[idx] = nrm[got]
         active = idx
         cur_o, cur_d = hit[got], new_d
         on_surface = np.ones(len(idx), dtype=bool)
         last = face[got]
+    if segment is None:  # no ray was traced
+        segment = np.full(n_rays, -1, dtype=np.int64)
+        first_normal = np.full((n_rays, 3), np.nan)
     valid = bounces > 0
     if n_rays and bounces.min() == bounces.max() == 1:
         last_hit = path[:, 0].copy()
