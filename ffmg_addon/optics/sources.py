@@ -12,6 +12,8 @@ the aperture.
 
 from __future__ import annotations
 
+import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +21,31 @@ import numpy as np
 from .errors import OpticsError
 
 SAMPLING_IDS = ("RANDOM", "HEXAPOLAR", "SQUARE")
+THREAD_MIN_POINTS = 100_000  # random pupil points are made on two threads from this many (same values)
+
+
+def _halves(fn, n: int) -> None:
+    """fn(slice) over [0, n): in two halves on two threads for THREAD_MIN_POINTS or more (numpy
+    releases the GIL in its loops), else in one piece."""
+    if n < THREAD_MIN_POINTS or (os.cpu_count() or 1) < 2:
+        fn(slice(0, n))
+        return
+    errors = []
+
+    def second():
+        try:
+            fn(slice(n // 2, n))
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    helper = threading.Thread(target=second, name="ffmg-pupil")
+    helper.start()
+    try:
+        fn(slice(0, n // 2))
+    finally:
+        helper.join()
+    if errors:
+        raise errors[0]
 
 
 @dataclass(frozen=True)
@@ -193,8 +220,15 @@ def pupil_points(n: int, sampling: str, kind: str = "DISC", seed: int = 0, strea
         rng = np.random.default_rng([int(seed), int(stream)])
         u = rng.random((n, 2))
         if kind == "DISC":
-            r, a = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
-            return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+            out = np.empty((n, 2))
+
+            def polar(sl):  # r (cos a, sin a) of the rows sl: libm's sin and cos are most of the time
+                r, a = np.sqrt(u[sl, 0]), 2 * np.pi * u[sl, 1]
+                np.multiply(r, np.cos(a), out=out[sl, 0])
+                np.multiply(r, np.sin(a), out=out[sl, 1])
+
+            _halves(polar, n)
+            return out
         return u * 2 - 1
     if kind == "DISC":
         return _hexapolar_disc(n) if sampling == "HEXAPOLAR" else _square_disc(n)
