@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import threading
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -76,23 +77,68 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     scales = []
 
-    def grow(hs, ds, t, where=True):  # the points hs + t·ds (where ``where``), a coordinate at a time
+    def grow(box, hs, ds, t, where=True):  # the points hs + t·ds (where ``where``) into box, a coordinate at a time
+        blo, bhi = box
         for k in range(3):
             p = hs[:, k] + t * ds[:, k]
-            lo[k] = min(lo[k], p.min(initial=np.inf, where=where))
-            hi[k] = max(hi[k], p.max(initial=-np.inf, where=where))
+            blo[k] = min(blo[k], p.min(initial=np.inf, where=where))
+            bhi[k] = max(bhi[k], p.max(initial=-np.inf, where=where))
+
+    def near_point(part, P, a, along, keep):  # closest approaches to P; the pieces the line step reuses (if keep)
+        hs, ds = hit[part], direction[part]
+        box = (np.full(3, np.inf), np.full(3, -np.inf))
+        w0 = hs - P
+        dd = np.einsum("ij,ij->i", w0, ds)
+        grow(box, hs, ds, np.maximum(0.0, -dd))
+        norm = np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2)  # = np.linalg.norm(w0, axis=1)
+        kept, dmax = None, 0.0
+        if along:
+            ba = ds @ a
+            denom = 1 - ba**2  # sin² of the angle to the line
+            dmax = float(denom.max())
+            kept = (w0, dd, ba, denom) if keep else None
+        return box, norm, kept, dmax
+
+    def near_line(part, P, a, kept, dmax):  # closest approaches to the line through P along a
+        hs, ds = hit[part], direction[part]
+        box = (np.full(3, np.inf), np.full(3, -np.inf))
+        if kept is not None:
+            w0, dd, ba, denom = kept
+        else:
+            w0 = hs - P
+            ba, dd = ds @ a, np.einsum("ij,ij->i", ds, w0)
+            denom = 1 - ba**2
+        e = w0 @ a
+        # Rays nearly parallel to the line have no well-defined closest approach to it.
+        steep = denom > max(1e-12, 0.01 * dmax)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tl = ba * e
+            tl -= dd
+            tl /= denom
+            np.maximum(tl, 0.0, out=tl)
+            grow(box, hs, ds, tl, True if steep.all() else steep)
+        return box
+
+    def merge(box):
+        np.minimum(lo, box[0], out=lo)
+        np.maximum(hi, box[1], out=hi)
 
     s_min, s_max = int(src_all.min()), int(src_all.max())
     every = bool(v.all())
     # Chunks of BOUNDS_CHUNK rays keep the working memory bounded; up to that many rays per
-    # source the sums are formed exactly as in one piece. All rays in one piece: no copies.
+    # source the sums are formed exactly as in one piece. All rays in one piece: no copies,
+    # and from BOUNDS_THREAD_MIN rays the closest approaches (minima, maxima and norms, the
+    # same in any order) are taken in two halves on two threads.
     for s in [s_min] if s_min == s_max else np.unique(src_all[v]):
         if every and s_min == s_max and len(v) <= BOUNDS_CHUNK:
             count, parts = len(v), [slice(None)]
+            half = count // 2
+            spans = [slice(0, half), slice(half, count)] if count >= BOUNDS_THREAD_MIN else parts
         else:
             idx = np.flatnonzero(v & (src_all == s))
             count = len(idx)
             parts = [idx[i : i + BOUNDS_CHUNK] for i in range(0, count, BOUNDS_CHUNK)]
+            spans = parts
         # Σ (I − d dᵀ) P = Σ (I − d dᵀ) h
         M, b, dsum = count * np.eye(3), np.zeros(3), np.zeros(3)
         for part in parts:
@@ -109,42 +155,50 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
         along = np.linalg.norm(a) > 1e-9
         if along:
             a = a / np.linalg.norm(a)
-        norms, dmax, kept = [], 0.0, None
-        for part in parts:
-            hs, ds = hit[part], direction[part]
-            w0 = hs - P
-            dd = np.einsum("ij,ij->i", w0, ds)
-            grow(hs, ds, np.maximum(0.0, -dd))
-            norms.append(np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2 + w0[:, 2] ** 2))  # = np.linalg.norm(w0, axis=1)
-            if along:
-                ba = ds @ a
-                denom = 1 - ba**2  # sin² of the angle to the line
-                dmax = max(dmax, float(denom.max()))
-                if len(parts) == 1:
-                    kept = (w0, dd, ba, denom)
+        one = len(spans) == 1 or spans is not parts  # the pieces fit in memory together
+        first = _on_threads([partial(near_point, sp, P, a, along, one) for sp in spans], spans is not parts)
+        for box, _, _, _ in first:
+            merge(box)
+        dmax = max(d for _, _, _, d in first)
         if along:
-            for part in parts:
-                hs, ds = hit[part], direction[part]
-                if kept is not None:
-                    w0, dd, ba, denom = kept
-                else:
-                    w0 = hs - P
-                    ba, dd = ds @ a, np.einsum("ij,ij->i", ds, w0)
-                    denom = 1 - ba**2
-                e = w0 @ a
-                # Rays nearly parallel to the line have no well-defined closest approach to it.
-                steep = denom > max(1e-12, 0.01 * dmax)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    tl = ba * e
-                    tl -= dd
-                    tl /= denom
-                    np.maximum(tl, 0.0, out=tl)
-                    grow(hs, ds, tl, True if steep.all() else steep)
+            jobs = [partial(near_line, sp, P, a, r[2], dmax) for sp, r in zip(spans, first)]
+            for box in _on_threads(jobs, spans is not parts):
+                merge(box)
+        norms = [r[1] for r in first]
         scales.append(np.median(norms[0] if len(norms) == 1 else np.concatenate(norms)))
     centre, half = (lo + hi) / 2, (hi - lo) / 2
     half = np.maximum(half, 0.01 * float(np.median(scales)))
     half = half * (1 + 2 * padding)
     return centre - half, centre + half
+
+
+BOUNDS_THREAD_MIN = 100_000  # rays from which convergence_bounds takes its closest approaches on two threads
+
+
+def _on_threads(jobs, parallel: bool):
+    """[job() for job in jobs], the first on this thread and the others on one helper each if
+    ``parallel`` and there are two cores (numpy releases the GIL in its loops)."""
+    if not parallel or len(jobs) < 2 or (os.cpu_count() or 1) < 2:
+        return [job() for job in jobs]
+    out, errors = [None] * len(jobs), []
+
+    def run(k):
+        try:
+            out[k] = jobs[k]()
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    helpers = [threading.Thread(target=run, args=(k,), name="ffmg-bounds") for k in range(1, len(jobs))]
+    for h in helpers:
+        h.start()
+    try:
+        out[0] = jobs[0]()
+    finally:
+        for h in helpers:
+            h.join()
+    if errors:
+        raise errors[0]
+    return out
 
 
 class DensityGrid:

@@ -358,6 +358,11 @@ def bin_rays(
             o_all[walk], d_all[walk], t0_all[walk], t1_all[walk], grid, min_length=min_length, with_rays=False
         ):
             c = c.astype(np.intp)
+            if len(c) * 64 < grid.size:  # a few visits: added in place, not as whole-grid histograms
+                np.add.at(counts, c, 1)
+                if with_lengths:
+                    np.add.at(plen, c, L)
+                continue
             counts += np.bincount(c, minlength=grid.size)
             if with_lengths:
                 plen += np.bincount(c, weights=L, minlength=grid.size)

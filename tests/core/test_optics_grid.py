@@ -265,3 +265,25 @@ def test_binning_on_two_threads_matches_the_walk(threads, chunk):
     assert want_c.sum() > 10 * len(rec)
     assert np.array_equal(counts, want_c)
     assert np.allclose(plen, want_l, rtol=0, atol=1e-9 * grid.cell)
+
+
+@pytest.mark.parametrize("shape", ["SPHERICAL", "PARABOLIC"])
+def test_convergence_bounds_on_two_threads_are_the_one_piece_bounds(shape, monkeypatch):
+    """From BOUNDS_THREAD_MIN rays the closest approaches are taken in two halves on two
+    threads: minima, maxima and the median of the distances do not depend on the order, so
+    the box is the one-piece box bit for bit (the least-squares sums stay in one piece)."""
+    from ffmg_addon.optics import grid as grid_mod
+
+    s = MirrorSurface(shape, 2.0, 1.0)
+    for n in (3, 1001):
+        rays = make_rays(aperture_for_surface(s), [Source(n)], "RANDOM", 7)
+        rec = RayRecords.from_trace(rays.origins, rays.source, trace_surface(s, rays.origins, rays.directions))
+        monkeypatch.setattr(grid_mod, "BOUNDS_THREAD_MIN", 10**9)
+        one = convergence_bounds(rec, 0.1)
+        monkeypatch.setattr(grid_mod, "BOUNDS_THREAD_MIN", 2)
+        two = convergence_bounds(rec, 0.1)
+        for x, y in zip(one, two):
+            np.testing.assert_array_equal(x, y)
+        want_lo, want_hi = reference_bounds(rec, 0.1)
+        np.testing.assert_allclose(two[0], want_lo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(two[1], want_hi, rtol=0, atol=1e-12)
