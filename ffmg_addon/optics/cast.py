@@ -8,7 +8,6 @@ records plus the density grid and the focal body.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import threading
 import time
@@ -195,42 +194,56 @@ def trace_mesh_world(
 THREAD_MIN_RAYS = 100_000
 
 
+# Each half writes its result into the joined arrays on its own thread (no serial concatenation).
+_JOINED = {
+    "valid": (bool, ()),
+    "hit": (float, (3,)),
+    "direction": (float, (3,)),
+    "bounces": (np.int64, ()),
+    "segment": (np.int64, ()),
+    "first_normal": (float, (3,)),
+    "truncated": (bool, ()),
+}
+
+
 def _trace_surface_parallel(surface, o, d, max_bounces):
     if len(o) < THREAD_MIN_RAYS or (os.cpu_count() or 1) < 2:
         return trace_surface(surface, o, d, max_bounces)
-    half = len(o) // 2
-    out, errors = {}, []
+    n, half = len(o), len(o) // 2
+    joined = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in _JOINED.items()}
+    path1 = np.empty((n, 1, 3))
+    paths, errors = {}, []
+
+    def run(sl):
+        res = trace_surface(surface, o[sl], d[sl], max_bounces)
+        for k, arr in joined.items():
+            arr[sl] = getattr(res, k)
+        if res.path.shape[1] == 1:  # the usual width: one hit each
+            path1[sl] = res.path
+        paths[sl.start] = res.path
 
     def second():
         try:
-            out["b"] = trace_surface(surface, o[half:], d[half:], max_bounces)
+            run(slice(half, n))
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
     helper = threading.Thread(target=second, name="ffmg-trace")
     helper.start()
     try:
-        a = trace_surface(surface, o[:half], d[:half], max_bounces)
+        run(slice(0, half))
     finally:
         helper.join()
     if errors:
         raise errors[0]
-    b = out["b"]
-    width = max(a.path.shape[1], b.path.shape[1])  # a half whose rays all bounced once has a narrower path
-
-    def widened(res):
-        if res.path.shape[1] == width:
-            return res.path
-        wider = np.full((len(res.path), width, 3), np.nan)
-        wider[:, : res.path.shape[1]] = res.path
-        return wider
-
-    fields = {
-        f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)])
-        for f in dataclasses.fields(TraceResult)
-        if f.name != "path"
-    }
-    return TraceResult(path=np.concatenate([widened(a), widened(b)]), **fields)
+    width = max(p.shape[1] for p in paths.values())
+    if width == 1:
+        path = path1
+    else:  # a half whose rays all bounced once has a narrower path
+        path = np.full((n, width, 3), np.nan)
+        for start, p in paths.items():
+            path[start : start + len(p), : p.shape[1]] = p
+    return TraceResult(path=path, **joined)
 
 
 def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):

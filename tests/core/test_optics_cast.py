@@ -114,3 +114,33 @@ def test_two_thread_trace_is_the_one_thread_trace(monkeypatch, shape, k):
     for name in ("origin", "hit", "direction", "valid", "source", "segment", "bounces", "path"):
         assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True), name
     assert two.valid.mean() > 0.9
+
+
+@pytest.mark.parametrize("split", ["both once", "one half again", "both again"])
+def test_two_thread_trace_result_is_the_one_thread_result(monkeypatch, split):
+    """Every field of the joined TraceResult (each half written into the joined arrays on its own
+    thread) equals the one-thread trace bit for bit, also when only one half has rays that
+    meet the mirror again (its path is then wider, the other half's is padded with NaN)."""
+    import dataclasses
+
+    from ffmg_addon.optics import cast as cast_mod
+    from ffmg_addon.optics.trace import TraceResult, trace_surface
+
+    assert {f.name for f in dataclasses.fields(TraceResult)} == set(cast_mod._JOINED) | {"path"}
+    s = MirrorSurface("SPHERICAL", 1.0, 1.9)  # deep: rays far off the axis bounce again
+    rng = np.random.default_rng(4)
+    n = 400
+    low = rng.uniform(0.0, 0.3, n)  # once
+    high = rng.uniform(0.85, 0.94, n)  # twice or more
+    h = {"both once": np.r_[low, low], "one half again": np.r_[low, high], "both again": np.r_[high, high]}[split]
+    a = rng.uniform(0, 2 * np.pi, 2 * n)
+    o = np.stack([h * np.cos(a), h * np.sin(a), np.full(2 * n, 2.0)], axis=1)
+    d = np.tile([0.0, 0.0, -1.0], (2 * n, 1))
+    one = trace_surface(s, o, d, 4)
+    monkeypatch.setattr(cast_mod, "THREAD_MIN_RAYS", 10)
+    two = cast_mod._trace_surface_parallel(s, o, d, 4)
+    assert (one.bounces.max() > 1) == (split != "both once")
+    for f in dataclasses.fields(TraceResult):
+        x, y = getattr(one, f.name), getattr(two, f.name)
+        assert x.shape == y.shape and x.dtype == y.dtype, f.name
+        assert np.array_equal(x, y, equal_nan=True), f.name
