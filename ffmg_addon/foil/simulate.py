@@ -43,6 +43,9 @@ PAIR_RADIUS_STEPS = 3.0
 SNAP_LOOKAHEAD = 4.0
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
+# A vertex's move across its ray from c, in the star guard's retry, as a fraction of the smallest
+# corner height of its faces (below ½, see _across_ray_limited)
+ACROSS_FRACTION = 0.4
 
 
 @dataclass
@@ -717,31 +720,78 @@ def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
 def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.ndarray:
     """Apply the largest part of the move d the star guard accepts: vertices of faces that fail
     a check are halved (``halve``) or held, until none fails. Only the faces around vertices
-    that changed are checked again. Returns the move made."""
+    that changed are checked again. Returns the move made.
+
+    Holding a vertex can tip over the next sliver of a strip of slivers (the children of one
+    thin hull triangle) that shares it, and so on, one face per round. If the rounds run out
+    that way, the move is tried once more with every vertex's sideways part (across its ray from
+    c) cut to a fraction of the thinnest of its faces, which cannot tip a face over (moves along
+    the ray never change a face's orientation seen from c). Only if that fails too is the whole
+    move dropped."""
     guard = work.star
     x = state.vertices
-    f = state.faces
     moving = np.flatnonzero(d.any(axis=1))
     if len(moving) == 0:
         return d
+    original = d.copy() if halve else None
+    if _star_trial(state, work, d, moving, halve):
+        return d
+    guard.reject(x)
+    if halve:
+        d[:] = _across_ray_limited(state, work, original)
+        moving = np.flatnonzero(d.any(axis=1))
+        if len(moving) and _star_trial(state, work, d, moving, halve):
+            return d
+        guard.reject(x)
+    d[:] = 0.0
+    return d
+
+
+def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray, halve: bool) -> bool:
+    """One trial of _star_move: halve (then hold) the vertices of failing faces in place in d
+    until every check holds (the move is then made: True) or the rounds run out (False)."""
+    guard = work.star
+    x = state.vertices
+    f = state.faces
     rows = np.unique(work.vf[_incident_slots(work, moving)])
     guard.start_trial(rows)
     for rnd in range(star.ROUNDS):
         bad, ok = guard.check(x + d, rows)
         if ok and not bad.any():
             x += d
-            return d
+            return True
         if not ok or rnd == star.ROUNDS - 1:
-            break
+            return False
         moving = np.unique(f[bad].ravel())
         moving = moving[d[moving].any(axis=1)]
         if len(moving) == 0:
-            break
+            return False
         d[moving] *= 0.5 if (halve and rnd < star.HALVINGS) else 0.0
         rows = np.unique(work.vf[_incident_slots(work, moving)])
-    guard.reject(x)
-    d[:] = 0.0
-    return d
+    return False
+
+
+def _across_ray_limited(state: FoilState, work: _Work, d: np.ndarray) -> np.ndarray:
+    """d with each vertex's move across its ray from c cut so that its direction from c turns
+    by less than ACROSS_FRACTION of the smallest corner angle of its faces (the angle between a
+    corner's ray and the plane through c and the opposite edge). A face's orientation seen from c
+    depends only on its corners' directions; the corner of smallest angle has its foot on the
+    opposite edge, so it and that edge together move its angle by less than twice the bound, and
+    no face turns over. The part of each move along its ray is kept whole."""
+    guard = work.star
+    x, f = state.vertices, state.faces
+    r = x - guard.c
+    radius = np.sqrt(np.einsum("ij,ij->i", r, r))
+    sine = guard.frame.min_corner_sine(radius[f].T)
+    angle = np.minimum.reduceat(sine[work.vf], work.vf_ptr[:-1])
+    u = r / np.maximum(radius, 1e-300)[:, None]
+    along = np.einsum("ij,ij->i", d, u)
+    across = d - along[:, None] * u
+    # the direction turns by atan(|across| / (radius + along)); moving toward c shortens the lever
+    limit = ACROSS_FRACTION * angle * np.maximum(radius + np.minimum(along, 0.0), 0.0)
+    size = np.sqrt(np.einsum("ij,ij->i", across, across))
+    scale = np.where(size > limit, limit / np.maximum(size, 1e-300), 1.0)
+    return along[:, None] * u + across * scale[:, None]
 
 
 def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarray) -> np.ndarray:

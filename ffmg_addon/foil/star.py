@@ -121,6 +121,13 @@ class Frame:
         (divide by det for the cone coordinates β)."""
         return np.einsum("kjm,mj->mk", self.cones[:, :, f], P)
 
+    def min_corner_sine(self, radii: np.ndarray) -> np.ndarray:
+        """Per face, the smallest sine of the angle between a corner's ray from c and the plane
+        through c and the opposite edge: det / (|cone normal k|·|corner k − c|), radii (3, F)
+        the corners' distances from c (0 for faces not positively oriented)."""
+        norms = np.sqrt((self.cones * self.cones).sum(axis=1))  # cone k is opposite corner k
+        return np.maximum(self.det, 0.0) / np.maximum((norms * radii).max(axis=0), 1e-300)
+
     def directions(self) -> np.ndarray:
         """Unit directions from c to the face centroids."""
         return _unit(self.mid.T)

@@ -189,3 +189,94 @@ def test_general_guard_is_still_available_and_keeps_the_promises():
     assert res.state._cache.star is None
     assert enclosed(res.vertices, res.faces, pts, on_surface_tol=1e-9).all()
     assert len(self_intersections(res.vertices, res.faces)) == 0
+
+
+def _sliver_cloud(seed=2, n=300, length=1.0, radius=0.08):
+    """The bench's star cloud (bench/clouds.py) at 300 points: a core ball and six arms. Its hull
+    has long thin triangles, so a finely subdivided foil is full of strips of slivers (the
+    children of one hull triangle)."""
+    rng = np.random.default_rng(seed)
+
+    def ball(m, r):
+        d = rng.normal(size=(m, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return d * r * rng.random(m)[:, None] ** (1 / 3)
+
+    dirs = np.concatenate([np.eye(3), -np.eye(3)])
+    core_r = 2.5 * radius
+    v_core, v_arm = 4 / 3 * np.pi * core_r**3, np.pi * radius**2 * length
+    n_core = max(1, int(round(n * v_core / (v_core + 6 * v_arm))))
+    parts = [ball(n_core, core_r)]
+    per = np.diff(np.linspace(0, n - n_core, 7).round().astype(int))
+    for d, m in zip(dirs, per):
+        t = rng.random(m) * length
+        disc = ball(m, 1.0)[:, :2]
+        disc /= np.maximum(np.linalg.norm(disc, axis=1, keepdims=True), 1e-12)
+        rr = radius * np.sqrt(rng.random(m))
+        u = np.cross(d, [0.3, 0.5, 0.8])
+        u /= np.linalg.norm(u)
+        w = np.cross(d, u)
+        parts.append(t[:, None] * d + rr[:, None] * (disc[:, :1] * u + disc[:, 1:] * w))
+    return np.concatenate(parts)[:n]
+
+
+def test_moves_limited_across_the_rays_never_turn_a_face_over():
+    """_across_ray_limited, against independent orientation determinants: on a subdivided hull
+    full of slivers, random large moves cut to the limit leave every face positively oriented
+    seen from c, and keep each move's part along the vertex's ray from c whole."""
+    pts = _sliver_cloud()
+    st, work = _state_and_work(pts, FoilParams(subdivision_level=3))
+    x, f, c = st.vertices, st.faces, work.star.c
+    a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
+    angles = np.degrees(
+        np.arccos(
+            np.clip(
+                np.einsum("ij,ij->i", b - a, e - a) / np.linalg.norm(b - a, axis=1) / np.linalg.norm(e - a, axis=1),
+                -1,
+                1,
+            )
+        )
+    )
+    assert angles.min() < 2.0  # the test is about slivers: there are some
+    rng = np.random.default_rng(0)
+    u = (x - c) / np.linalg.norm(x - c, axis=1, keepdims=True)
+    for scale in (0.01, 0.05, 0.2):
+        d = rng.normal(scale=scale, size=x.shape)
+        limited = simulate._across_ray_limited(st, work, d)
+        y = x + limited
+        a, b, e = y[f[:, 0]] - c, y[f[:, 1]] - c, y[f[:, 2]] - c
+        assert (np.einsum("ij,ij->i", a, np.cross(b, e)) > 0).all()
+        along = np.einsum("ij,ij->i", d, u)
+        assert np.allclose(np.einsum("ij,ij->i", limited, u), along, atol=1e-15)
+        # the raw moves would have turned faces over
+        y = x + d
+        a, b, e = y[f[:, 0]] - c, y[f[:, 1]] - c, y[f[:, 2]] - c
+        assert (np.einsum("ij,ij->i", a, np.cross(b, e)) <= 0).any()
+
+
+def test_a_finely_subdivided_foil_over_slivers_keeps_moving():
+    """Holding a vertex can tip over the next sliver of a strip (the children of one thin hull
+    triangle), one face per round. When the rounds ran out, the whole move was dropped, for every
+    vertex. That froze this foil, level 6 over the 300-point star's hull (65k vertices), from its
+    11th iteration on, and a level-6 foil of the bench's star stopped 'converged' at the hull. Now
+    the move is retried cut across the rays: the foil must move every iteration and keep its
+    promises (checked independently: orientation from c at every iteration, winding numbers
+    where it froze and at the end)."""
+    pts = _sliver_cloud()
+    params = FoilParams(subdivision_level=6, deformation_max_iterations=14)
+    st = simulate.start(pts, params)
+    c = simulate._work_for(st, pts, params).com
+    v0 = volume(st.to_cloud(), st.faces)
+    moved = []
+
+    def check(k, v, stats):
+        moved.append(stats["max_displacement"])
+        if k in (11, 14):  # (winding numbers of a 130k-face foil take a while)
+            assert enclosed(v, st.faces, pts, on_surface_tol=1e-9).all()
+        x, f = st.vertices, st.faces
+        a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
+        assert (np.einsum("ij,ij->i", a, np.cross(b, e)) > 0).all()
+
+    simulate.step(st, pts, params, on_iteration=check)
+    assert len(moved) == 14 and min(moved) > 0.0
+    assert volume(st.to_cloud(), st.faces) < 0.98 * v0
