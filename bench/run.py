@@ -380,9 +380,10 @@ class Plan:
                 continue
             left = sum(c[3] for j, c in enumerate(self.cases) if j >= i and first[j])
             share = self.clock.share(nominal, left)
-            if not budget:
-                # A case without an FFMG budget (the hull, CGAL) takes seconds: it runs whenever the
-                # time left holds it, whatever the long cases after it are owed.
+            if not budget or section == "main":
+                # A case without an FFMG budget (the hull, CGAL) takes seconds, and the main table is
+                # what the goals are read from: these run in full whenever the time left holds them,
+                # whatever the long scaling cases after them are owed.
                 share = min(nominal, max(self.clock.remaining(), 0.0))
             if task.get("kind") == "optics":
                 res = run_optics(task, max(share, 0.5 * nominal), max(20.0, self.clock.remaining() + 30.0))

@@ -43,8 +43,8 @@ PAIR_RADIUS_STEPS = 3.0
 SNAP_LOOKAHEAD = 4.0
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
-# A vertex's move across its ray from c, in the star guard's retry, as a fraction of the smallest
-# corner height of its faces (below ½, see _across_ray_limited)
+# The star guard's retry: how far a vertex's direction from c may turn, as a fraction of the
+# smallest corner angle of its faces (below ½, see _across_ray_limited)
 ACROSS_FRACTION = 0.4
 
 
@@ -724,10 +724,10 @@ def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.
 
     Holding a vertex can tip over the next sliver of a strip of slivers (the children of one
     thin hull triangle) that shares it, and so on, one face per round. If the rounds run out
-    that way, the move is tried once more with every vertex's sideways part (across its ray from
-    c) cut to a fraction of the thinnest of its faces, which cannot tip a face over (moves along
-    the ray never change a face's orientation seen from c). Only if that fails too is the whole
-    move dropped."""
+    that way, the move is tried once more with every vertex's part across its ray from c cut so
+    that its direction turns by less than a fraction of its faces' smallest corner angle, which
+    cannot tip a face over (moves along the ray never change a face's orientation seen from c).
+    Only if that fails too is the whole move dropped."""
     guard = work.star
     x = state.vertices
     moving = np.flatnonzero(d.any(axis=1))
