@@ -35,6 +35,8 @@ from scipy.spatial import cKDTree
 FLOAT32_SAFETY = 8.0
 # Steps of the point-location walk before a point is located by a search over nearby faces.
 WALK_STEPS = 24
+# Further steps of the stochastic walk for the points the first walk left (see StarGuard._walk).
+STOCHASTIC_STEPS = 96
 # Rounds of halving offending vertices, then of holding them, before a whole move is rejected
 # (holding a vertex can upset a neighbouring face, so a few rounds may chain; each is local).
 HALVINGS = 3
@@ -168,6 +170,7 @@ class StarGuard:
         self.targets = None  # during a snapping trial: per point, the vertex snapping onto it
         self.noise = float(noise)
         self.margin = FLOAT32_SAFETY * self.noise
+        self._rng = np.random.default_rng(0)  # the stochastic walk's choices (reproducible runs)
         self.frame = Frame(x, faces, self.c) if frame is None else frame
         if hint is None:
             self.pf = self._locate_global(self.frame, np.arange(len(self.P)))
@@ -190,18 +193,27 @@ class StarGuard:
         return frame.cone_coords(f, P)
 
     def _walk(self, frame: Frame, pf, idx):
-        """Move the points idx to the faces whose cones hold them; returns the unresolved ones."""
+        """Move the points idx to the faces whose cones hold them; returns the unresolved ones.
+
+        Each step crosses the edge of the most negative cone coordinate. On a triangulation far
+        from Delaunay (the foil's slivers) that walk can go round in a cycle, so the points it
+        leaves walk on stochastically: across a negative edge chosen at random, a walk that ends
+        with probability 1 (Devillers, Pion and Teillaud, "Walking in a triangulation", 2002)."""
         todo = idx
-        for _ in range(WALK_STEPS):
+        for step in range(WALK_STEPS + STOCHASTIC_STEPS):
             if len(todo) == 0:
                 break
             f = pf[todo]
             P = self.P[todo]
             beta = self._cone_coords(frame, f, P)
-            k = np.argmin(beta, axis=1)
-            r = np.arange(len(todo))
             tol = 1e-12 * np.sqrt(np.einsum("ij,ij->i", P, P)) * frame.cone_norms[f]
-            out = beta[r, k] < -tol
+            if step < WALK_STEPS:
+                k = np.argmin(beta, axis=1)
+                out = beta[np.arange(len(todo)), k] < -tol
+            else:
+                negative = beta < -tol[:, None]
+                out = negative.any(axis=1)
+                k = np.argmax(negative * self._rng.random(negative.shape), axis=1)
             todo, f, k = todo[out], f[out], k[out]
             pf[todo] = self.nbr[f, (k + 1) % 3]
         return todo

@@ -280,3 +280,29 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving():
     simulate.step(st, pts, params, on_iteration=check)
     assert len(moved) == 14 and min(moved) > 0.0
     assert volume(st.to_cloud(), st.faces) < 0.98 * v0
+
+
+def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch):
+    """Point location by walking, against brute force: on a subdivided hull full of slivers
+    (far from Delaunay, where a walk by the most negative cone coordinate can go round in a
+    cycle), walks started at random faces end in the face whose cone holds the point."""
+    monkeypatch.setattr(star, "STOCHASTIC_STEPS", 5000)
+    pts = _sliver_cloud(seed=1, n=1500)
+    st, work = _state_and_work(pts, FoilParams(subdivision_level=2))
+    guard, frame = work.star, work.star.frame
+    pf = np.random.default_rng(3).integers(0, len(st.faces), len(guard.P))
+    left = guard._walk(frame, pf, np.arange(len(guard.P)))
+    assert len(left) == 0
+    # brute force: every point against every face's cone (coordinates all ≥ 0 up to rounding)
+    x, f = st.vertices - guard.c, st.faces
+    a, b, e = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    cones = np.stack([np.cross(b, e), np.cross(e, a), np.cross(a, b)])  # (3, F, 3)
+    beta = np.einsum("kfj,pj->pfk", cones, guard.P)
+    scale = np.linalg.norm(guard.P, axis=1)[:, None, None] * np.linalg.norm(cones, axis=2).T[None]
+    holds = (beta >= -1e-9 * scale).all(axis=2)
+    assert holds[np.arange(len(pf)), pf].all()
+    # away from cone boundaries exactly one face holds a point, and it is the walk's
+    strict = (beta > 1e-9 * scale).all(axis=2)
+    one = strict.sum(axis=1) == 1
+    assert one.mean() > 0.95
+    assert (np.argmax(strict[one], axis=1) == pf[one]).all()
