@@ -8,10 +8,9 @@ records plus the density grid and the focal body.
 
 from __future__ import annotations
 
-import os
-import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -22,6 +21,7 @@ from .params import RayParams
 from .rebounce import MirrorBound
 from .records import RayRecords
 from .sources import aperture_for_points, aperture_for_surface, default_sources, make_rays
+from .threads import on_threads, two_cores
 from .trace import (
     TraceResult,
     exact_similarity,
@@ -207,12 +207,12 @@ _JOINED = {
 
 
 def _trace_surface_parallel(surface, o, d, max_bounces):
-    if len(o) < THREAD_MIN_RAYS or (os.cpu_count() or 1) < 2:
+    if len(o) < THREAD_MIN_RAYS or not two_cores():
         return trace_surface(surface, o, d, max_bounces)
     n, half = len(o), len(o) // 2
     joined = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in _JOINED.items()}
     path1 = np.empty((n, 1, 3))
-    paths, errors = {}, []
+    paths = {}
 
     def run(sl):
         res = trace_surface(surface, o[sl], d[sl], max_bounces)
@@ -222,20 +222,7 @@ def _trace_surface_parallel(surface, o, d, max_bounces):
             path1[sl] = res.path
         paths[sl.start] = res.path
 
-    def second():
-        try:
-            run(slice(half, n))
-        except BaseException as exc:  # re-raised in the caller's thread
-            errors.append(exc)
-
-    helper = threading.Thread(target=second, name="ffmg-trace")
-    helper.start()
-    try:
-        run(slice(0, half))
-    finally:
-        helper.join()
-    if errors:
-        raise errors[0]
+    on_threads([partial(run, slice(0, half)), partial(run, slice(half, n))], name="ffmg-trace")
     width = max(p.shape[1] for p in paths.values())
     if width == 1:
         path = path1

@@ -18,7 +18,6 @@ rays of that band's lower threshold or more pass.
 from __future__ import annotations
 
 import os
-import threading
 from dataclasses import dataclass
 from functools import partial
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from .errors import OpticsError
 from .runs import bin_rays
+from .threads import on_threads
 from .traversal import GridSpec, check_memory, traverse
 
 # int32 counts and float64 path lengths, kept; while binning, int64 totals and one dominant-axis
@@ -156,13 +156,13 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
         if along:
             a = a / np.linalg.norm(a)
         one = len(spans) == 1 or spans is not parts  # the pieces fit in memory together
-        first = _on_threads([partial(near_point, sp, P, a, along, one) for sp in spans], spans is not parts)
+        first = on_threads([partial(near_point, sp, P, a, along, one) for sp in spans], spans is not parts)
         for box, _, _, _ in first:
             merge(box)
         dmax = max(d for _, _, _, d in first)
         if along:
             jobs = [partial(near_line, sp, P, a, r[2], dmax) for sp, r in zip(spans, first)]
-            for box in _on_threads(jobs, spans is not parts):
+            for box in on_threads(jobs, spans is not parts):
                 merge(box)
         norms = [r[1] for r in first]
         scales.append(np.median(norms[0] if len(norms) == 1 else np.concatenate(norms)))
@@ -173,32 +173,6 @@ def convergence_bounds(records, padding: float = 0.1, sources=None):
 
 
 BOUNDS_THREAD_MIN = 100_000  # rays from which convergence_bounds takes its closest approaches on two threads
-
-
-def _on_threads(jobs, parallel: bool):
-    """[job() for job in jobs], the first on this thread and the others on one helper each if
-    ``parallel`` and there are two cores (numpy releases the GIL in its loops)."""
-    if not parallel or len(jobs) < 2 or (os.cpu_count() or 1) < 2:
-        return [job() for job in jobs]
-    out, errors = [None] * len(jobs), []
-
-    def run(k):
-        try:
-            out[k] = jobs[k]()
-        except BaseException as exc:  # re-raised in the caller's thread
-            errors.append(exc)
-
-    helpers = [threading.Thread(target=run, args=(k,), name="ffmg-bounds") for k in range(1, len(jobs))]
-    for h in helpers:
-        h.start()
-    try:
-        out[0] = jobs[0]()
-    finally:
-        for h in helpers:
-            h.join()
-    if errors:
-        raise errors[0]
-    return out
 
 
 class DensityGrid:
@@ -255,28 +229,15 @@ def _bin_single(records, grid, idx, counts, plen, chunk=RAY_CHUNK, threads=None)
     parts = [slice(s, min(s + step, len(idx))) if every else idx[s : s + step] for s in range(0, len(idx), step)]
     lengths = plen is not None
 
-    def work(out, mine, errors=None):
-        try:
-            for sel in mine:
-                bin_rays(records.hit[sel], records.direction[sel], 0.0, np.inf, grid, with_lengths=lengths, out=out)
-        except BaseException as exc:  # re-raised in the caller's thread
-            if errors is None:
-                raise
-            errors.append(exc)
+    def work(out, mine):
+        for sel in mine:
+            bin_rays(records.hit[sel], records.direction[sel], 0.0, np.inf, grid, with_lengths=lengths, out=out)
 
     if threads < 2 or len(parts) < 2:
         work((counts, plen), parts)
         return
     other = (np.zeros_like(counts), np.zeros_like(plen) if lengths else None)
-    errors = []
-    helper = threading.Thread(target=work, args=(other, parts[1::2], errors), name="ffmg-binning")
-    helper.start()
-    try:
-        work((counts, plen), parts[0::2])
-    finally:
-        helper.join()
-    if errors:
-        raise errors[0]
+    on_threads([partial(work, (counts, plen), parts[0::2]), partial(work, other, parts[1::2])], name="ffmg-binning")
     counts += other[0]
     if lengths:
         plen += other[1]

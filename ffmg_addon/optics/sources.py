@@ -12,13 +12,13 @@ the aperture.
 
 from __future__ import annotations
 
-import os
-import threading
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from .errors import OpticsError
+from .threads import on_threads
 
 SAMPLING_IDS = ("RANDOM", "HEXAPOLAR", "SQUARE")
 THREAD_MIN_POINTS = 100_000  # random pupil points are made on two threads from this many (same values)
@@ -27,25 +27,10 @@ THREAD_MIN_POINTS = 100_000  # random pupil points are made on two threads from 
 def _halves(fn, n: int) -> None:
     """fn(slice) over [0, n): in two halves on two threads for THREAD_MIN_POINTS or more (numpy
     releases the GIL in its loops), else in one piece."""
-    if n < THREAD_MIN_POINTS or (os.cpu_count() or 1) < 2:
+    if n < THREAD_MIN_POINTS:
         fn(slice(0, n))
         return
-    errors = []
-
-    def second():
-        try:
-            fn(slice(n // 2, n))
-        except BaseException as exc:  # re-raised in the caller's thread
-            errors.append(exc)
-
-    helper = threading.Thread(target=second, name="ffmg-pupil")
-    helper.start()
-    try:
-        fn(slice(0, n // 2))
-    finally:
-        helper.join()
-    if errors:
-        raise errors[0]
+    on_threads([partial(fn, slice(0, n // 2)), partial(fn, slice(n // 2, n))], name="ffmg-pupil")
 
 
 @dataclass(frozen=True)
