@@ -7,6 +7,9 @@ brute-force ray casting and the geometry package, and that the guard really hold
 when a move would break a promise.
 """
 
+import os
+import sys
+
 import numpy as np
 import pytest
 
@@ -191,33 +194,17 @@ def test_general_guard_is_still_available_and_keeps_the_promises():
     assert len(self_intersections(res.vertices, res.faces)) == 0
 
 
-def _sliver_cloud(seed=2, n=300, length=1.0, radius=0.08):
-    """The bench's star cloud (bench/clouds.py) at 300 points: a core ball and six arms. Its hull
+def _sliver_cloud(seed=2, n=300):
+    """The bench's star cloud (bench/clouds.py: a core ball and six arms) at 300 points. Its hull
     has long thin triangles, so a finely subdivided foil is full of strips of slivers (the
     children of one hull triangle)."""
-    rng = np.random.default_rng(seed)
-
-    def ball(m, r):
-        d = rng.normal(size=(m, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        return d * r * rng.random(m)[:, None] ** (1 / 3)
-
-    dirs = np.concatenate([np.eye(3), -np.eye(3)])
-    core_r = 2.5 * radius
-    v_core, v_arm = 4 / 3 * np.pi * core_r**3, np.pi * radius**2 * length
-    n_core = max(1, int(round(n * v_core / (v_core + 6 * v_arm))))
-    parts = [ball(n_core, core_r)]
-    per = np.diff(np.linspace(0, n - n_core, 7).round().astype(int))
-    for d, m in zip(dirs, per):
-        t = rng.random(m) * length
-        disc = ball(m, 1.0)[:, :2]
-        disc /= np.maximum(np.linalg.norm(disc, axis=1, keepdims=True), 1e-12)
-        rr = radius * np.sqrt(rng.random(m))
-        u = np.cross(d, [0.3, 0.5, 0.8])
-        u /= np.linalg.norm(u)
-        w = np.cross(d, u)
-        parts.append(t[:, None] * d + rr[:, None] * (disc[:, :1] * u + disc[:, 1:] * w))
-    return np.concatenate(parts)[:n]
+    here = os.path.dirname(os.path.abspath(__file__))
+    sys.path.insert(0, os.path.join(here, "..", "..", "bench"))
+    try:
+        import clouds
+    finally:
+        sys.path.pop(0)
+    return clouds.star(n, seed)
 
 
 def test_moves_limited_across_the_rays_never_turn_a_face_over():
