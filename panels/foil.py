@@ -23,7 +23,7 @@ PARAMETER_GROUPS = (
     (
         "Convergence",
         "FFMG_PT_foil_convergence",
-        ("deformation_tolerance", "m_tol", "deformation_max_iterations", "dt", "adaptive_time_step"),
+        ("deformation_tolerance", "m_tol", "deformation_max_iterations", "dt", "time_stepping", "adaptive_time_step"),
     ),
     ("Smoothing and Damping", "FFMG_PT_foil_smoothing", ("smoothing_iterations", "smoothing_tol", "damping_factor")),
     (

@@ -32,6 +32,22 @@ GUARDS = (
     ),
 )
 
+TIME_STEPPINGS = (
+    (
+        "IMPLICIT",
+        "Linearly implicit (stable)",
+        "Solve (C/Δt + W)·Δu = f each iteration, W a stiffness that bounds the foil's: stable at "
+        "any Δt, so every vertex takes the full Δt and the same force balance is reached in far "
+        "fewer iterations",
+    ),
+    (
+        "EXPLICIT",
+        "Explicit Euler (paper)",
+        "The paper's scheme: Δu = Δt·f/C, each vertex's Δt clamped to its CFL bound, which on a "
+        "finely subdivided foil is a small fraction of Δt",
+    ),
+)
+
 
 @dataclass
 class FoilParams:
@@ -173,13 +189,19 @@ class FoilParams:
     )
     dt: float = param(
         0.03,
-        "Explicit Euler time step; clamped to the CFL bound 2/ω_max with a warning. Paper: 0.03; typical 0.01 to 0.05",
+        "Time step. Explicit Euler clamps it to the CFL bound 2/ω_max with a warning; the implicit "
+        "step needs no clamp. Paper: 0.03; typical 0.01 to 0.05",
         name="Δt",
         min=1e-6,
         max=10.0,
         soft_min=0.01,
         soft_max=0.05,
         precision=3,
+    )
+    time_stepping: str = param(
+        "IMPLICIT",
+        "How each iteration integrates 0 = f − C·du/dt. Not in the paper, whose explicit Euler is the second choice",
+        items=TIME_STEPPINGS,
     )
     adaptive_time_step: bool = param(
         False,

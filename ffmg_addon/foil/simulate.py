@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..params import validate
-from . import collision, forces, mesh, star
+from . import collision, forces, implicit, mesh, star
 from .mesh import FoilError
 from .params import FoilParams
 
@@ -191,6 +191,7 @@ class _Work:
         self.A = mesh.adjacency(self.edges, nv)
         self.degree = np.asarray(self.A.sum(axis=1)).ravel()
         self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
+        self.stepper = implicit.ImplicitStepper(self.edges, nv)
         self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
         # edges around each vertex (CSR), for per-vertex reductions over edges
         ends = self.edges.ravel()
@@ -475,13 +476,15 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
     rates_free = rates[free]
     omega_max = float(rates_free.max()) if rates_free.size else 0.0
     dt = params.dt
-    # Local time steps: each vertex steps by its own dt_i ≤ 1.8/ω_i, for pressure and elasticity
-    # alike. A per-vertex time step (like per-vertex damping) leaves the fixed points of
-    # 0 = f_elastic + f_pressure − c du/dt unchanged; clamping only the elastic part would not:
-    # its fixed point needs f_elastic = −(dt/dt_i)·f_pressure, and the soft foil would collapse
-    # into spikes toward the centre wherever the clamp acts.
+    use_implicit = params.time_stepping == "IMPLICIT"
+    # Explicit Euler: local time steps, each vertex steps by its own dt_i ≤ 1.8/ω_i, for pressure
+    # and elasticity alike. A per-vertex time step (like per-vertex damping) leaves the fixed
+    # points of 0 = f_elastic + f_pressure − c du/dt unchanged; clamping only the elastic part
+    # would not: its fixed point needs f_elastic = −(dt/dt_i)·f_pressure, and the soft foil would
+    # collapse into spikes toward the centre wherever the clamp acts. The implicit step
+    # (implicit.py) is stable at any dt and needs no clamp.
     dt_el = np.minimum(dt, 1.8 / np.maximum(rates, 1e-300))
-    if omega_max > 0 and dt >= 2.0 / omega_max:
+    if not use_implicit and omega_max > 0 and dt >= 2.0 / omega_max:
         _warn(state, "dt exceeds the CFL bound 2/ω_max for some vertices; their time step was clamped")
     mob = work.update_mobility(state, params.distance_factor_strength)
     vel_p = f_pr / c[:, None]
@@ -492,7 +495,11 @@ def _propose(state: FoilState, work: _Work, params: FoilParams, cap: float):
         if top > 0:
             dt = float(np.clip(params.m_tol / top, 0.25 * params.dt, 4.0 * params.dt))
             dt_el = np.minimum(dt, dt_el)
-    d = params.damping_factor * dt_el[:, None] * (vel_p + vel_e) * mob[:, None]
+    if use_implicit:
+        step = work.stepper.step(f_pr + f_el, c, kappa, dt, free)
+    else:
+        step = dt_el[:, None] * (vel_p + vel_e)
+    d = params.damping_factor * step * mob[:, None]
     d[~free] = 0.0
     # ---- smoothing (Step 4), folded into the proposed move
     if params.smoothing_iterations > 0 and params.smoothing_tol > 0:

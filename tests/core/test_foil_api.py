@@ -115,10 +115,23 @@ def test_resume_from_saved_state():
 
 
 def test_dt_above_cfl_is_clamped_with_a_warning():
-    res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, **FAST))
+    res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, time_stepping="EXPLICIT", **FAST))
     assert any("CFL" in w for w in res.warnings)
     assert np.isfinite(res.vertices).all()
     assert enclosed(res.vertices, res.faces, _blob(4)).all()
+
+
+def test_implicit_step_needs_no_clamp_at_dt_above_cfl():
+    res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, time_stepping="IMPLICIT", **FAST))
+    assert not any("CFL" in w for w in res.warnings)
+    assert np.isfinite(res.vertices).all()
+    assert enclosed(res.vertices, res.faces, _blob(4)).all()
+    assert res.history["volume"][-1] < 0.95 * res.history["volume"][0]
+
+
+def test_unknown_time_stepping_is_refused():
+    with pytest.raises(FoilError, match="time_stepping"):
+        wrap(_blob(), FoilParams(time_stepping="RUNGE_KUTTA"))
 
 
 @pytest.mark.parametrize("mode", ["NORM", "GLOBAL_COM", "LOCAL_COM"])

@@ -145,14 +145,16 @@ def test_cfl_gershgorin_bounds_the_spectrum(seed, tension_only):
     assert np.allclose(-J, K, atol=1e-6)
 
 
+@pytest.mark.parametrize("time_stepping", ["EXPLICIT", "IMPLICIT"])
 @pytest.mark.parametrize("tension_only", [True, False])
 @pytest.mark.parametrize("stiffness", [3.0, 10.0])
-def test_clamped_time_step_converges_to_force_balance(stiffness, tension_only):
+def test_clamped_time_step_converges_to_force_balance(stiffness, tension_only, time_stepping):
     """Paper eq. (dynamicElastPress): at rest (du/dt = 0) the foil is where f_elastic + f_pressure
-    = 0. With dt far past the CFL bound the step is clamped, and a converged foil must still be at
-    that balance. The forces are recomputed here from the final positions by the hand-checked
-    functions above. A clamp of the elastic part alone would stop where f_elastic ≈ −(dt/dt_i)·
-    f_pressure: a residual many times the pressure."""
+    = 0. With dt far past the CFL bound the explicit step is clamped, the implicit one is not (it
+    is stable at any dt), and a converged foil must be at that balance either way. The forces are
+    recomputed here from the final positions by the hand-checked functions above. A clamp of the
+    elastic part alone would stop where f_elastic ≈ −(dt/dt_i)·f_pressure: a residual many times
+    the pressure."""
     from ffmg_addon.foil import FoilParams, start, step
 
     pts = np.concatenate([np.eye(3), -np.eye(3)])  # an octahedron: its hull, nothing inside
@@ -166,11 +168,13 @@ def test_clamped_time_step_converges_to_force_balance(stiffness, tension_only):
         smoothing_iterations=0,
         deformation_tolerance=1e-10,
         deformation_max_iterations=5000,
+        time_stepping=time_stepping,
     )
     st = start(pts, p)
     step(st, pts, p)
     assert st.converged
-    assert any("CFL" in w for w in st.warnings)  # the clamp acted
+    # the explicit clamp acted; the implicit step has none
+    assert any("CFL" in w for w in st.warnings) == (time_stepping == "EXPLICIT")
     x, f = st.vertices, st.faces
     e = _edges(f, len(x))
     f_el, _ = forces.elastic_forces(

@@ -18,6 +18,7 @@ scene.ffmg.deformation_tolerance = 1e-05
 scene.ffmg.m_tol = 0.016
 scene.ffmg.deformation_max_iterations = 200
 scene.ffmg.dt = 0.03
+scene.ffmg.time_stepping = 'IMPLICIT'
 scene.ffmg.adaptive_time_step = False
 scene.ffmg.smoothing_iterations = 1
 scene.ffmg.smoothing_tol = 0.02

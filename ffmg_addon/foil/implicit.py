@@ -1,0 +1,95 @@
+"""A linearly implicit Euler step for the overdamped foil, 0 = f(u) − C du/dt.
+
+Explicit Euler is stable only for Δt < 2/ω_max, and on a foil ω_i grows like k/L³ as its edges
+get shorter (per-vertex damping scales with the vertex's area L², the edge stiffness like k/L):
+past the first subdivisions most vertices are held to a small fraction of the paper's Δt, and
+the stretched foil relaxes like a Jacobi iteration, a few vertices' worth of motion per step.
+
+The linearly implicit step solves
+
+    (C/Δt + W) Δu = f(u),        W = L_κ ⊗ I₃,
+
+where L_κ is the vertex graph's Laplacian weighted by each edge's stiffness bound κ_e (the
+same κ the CFL estimate uses). Each edge's 3×3 tangent stiffness has eigenvalues dg/L and g/|d|,
+both at most κ_e, so W majorises the tangent stiffness K (W − K is positive semidefinite). For
+the linearised forces the error then propagates by I − (C/Δt + W)⁻¹K, whose eigenvalues lie in
+(0, 1] for any Δt: no step size makes it unstable, and Δu = 0 exactly where f = 0, so the fixed
+points are the paper's force balance. Using W rather than K keeps the system one V×V matrix for
+the three coordinates, symmetric positive definite, so a few Jacobi-preconditioned conjugate
+gradient iterations (warm-started from the last step) solve it well enough: the step is a
+proposal, and the guards check whatever is proposed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+CG_ITERATIONS = 20  # enough for 1e-2 relative residual on the foils of the benchmark
+CG_RTOL = 1e-2
+
+
+class ImplicitStepper:
+    """The matrix pattern of one foil topology (edges of n_vertices), filled afresh each step."""
+
+    def __init__(self, edges: np.ndarray, n_vertices: int):
+        self.edges = edges
+        self.n = n_vertices
+        m = len(edges)
+        rows = np.concatenate([edges[:, 0], edges[:, 1], np.arange(n_vertices)])
+        cols = np.concatenate([edges[:, 1], edges[:, 0], np.arange(n_vertices)])
+        # a CSR pattern with a known slot for every entry: order the entries by (row, col)
+        order = np.lexsort((cols, rows))
+        self._slot = np.empty(len(order), dtype=np.int64)
+        self._slot[order] = np.arange(len(order))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n_vertices))])
+        self._matrix = sp.csr_matrix(
+            (np.zeros(len(order)), cols[order].astype(np.int32), indptr.astype(np.int32)),
+            shape=(n_vertices, n_vertices),
+        )
+        self._m = m
+        self.last = None  # the last solution, the next solve's first guess
+
+    def matrix(self, damping: np.ndarray, kappa: np.ndarray, dt: float, free: np.ndarray) -> sp.csr_matrix:
+        """C/Δt + L_κ on the free vertices; a fixed vertex's row and column are the identity's
+        (it does not move, so its edges only add to its free neighbours' diagonals)."""
+        e = self.edges
+        both_free = free[e[:, 0]] & free[e[:, 1]]
+        off = np.where(both_free, -kappa, 0.0)
+        diag = damping / dt + np.bincount(e.ravel(), weights=np.repeat(kappa, 2), minlength=self.n)
+        diag = np.where(free, diag, 1.0)
+        data = self._matrix.data
+        data[self._slot] = np.concatenate([off, off, diag])
+        return self._matrix
+
+    def step(self, force, damping, kappa, dt, free, iterations=CG_ITERATIONS, rtol=CG_RTOL) -> np.ndarray:
+        """Δu (V×3) of (C/Δt + W) Δu = f on the free vertices (0 on the fixed ones), by Jacobi-
+        preconditioned conjugate gradients on the three coordinates at once."""
+        M = self.matrix(damping, kappa, dt, free)
+        b = np.where(free[:, None], force, 0.0)
+        inv_diag = 1.0 / M.diagonal()
+        x = (
+            np.zeros_like(b)
+            if self.last is None or self.last.shape != b.shape
+            else np.where(free[:, None], self.last, 0.0)
+        )
+        r = b - M @ x
+        z = r * inv_diag[:, None]
+        p = z.copy()
+        rz = np.einsum("ij,ij->j", r, z)
+        stop = (rtol**2) * np.maximum(np.einsum("ij,ij->j", b * inv_diag[:, None], b), 1e-300)
+        for _ in range(iterations):
+            if np.all(rz <= stop):
+                break
+            q = M @ p
+            pq = np.einsum("ij,ij->j", p, q)
+            alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
+            x += p * alpha
+            r -= q * alpha
+            z = r * inv_diag[:, None]
+            rz_new = np.einsum("ij,ij->j", r, z)
+            beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+            p = z + p * beta
+            rz = rz_new
+        self.last = x
+        return x
