@@ -153,6 +153,7 @@ class _Work:
         self.unclaimed_tree = None  # star guard: (cKDTree, point ids) of the points not yet claimed
         self.last_move = None  # star guard: each vertex's last step, and its reversal damping
         self.damping = None
+        self.accepted = None  # star guard: per vertex, how many halvings its last move needed
         self.topology(state)
 
     def topology(self, state: FoilState):
@@ -624,7 +625,7 @@ def _iterate_star(state: FoilState, work: _Work, params: FoilParams) -> dict:
     d, s, extra = _propose(state, work, params, params.m_tol)
     d, s = _damp_reversals(work, d, s)
     _clamp(d, s, guard.step_limit(work.vf_ptr, work.vf))
-    d = _star_move(state, work, d, halve=True)
+    d = _star_move(state, work, d, halve=True, start=_start_halvings(work, len(x)))
     work.last_move = d.copy()
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
     snap_disp = _snap_star(state, work, params, disp) if params.apply_snapping else np.zeros(len(x))
@@ -724,7 +725,20 @@ def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
     return d * damp[:, None], s * damp
 
 
-def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.ndarray:
+def _start_halvings(work: _Work, nv: int) -> np.ndarray:
+    """Per vertex, the halvings its move starts with: one fewer than its last move needed. A
+    vertex pressed against the cloud is held iteration after iteration, and trying its whole
+    move again each time would cost a round of checks over its faces per halving; starting it
+    where it last stopped saves those rounds, and the move grows back twofold per iteration
+    once it is accepted whole."""
+    if work.accepted is None or len(work.accepted) != nv:
+        return np.zeros(nv, dtype=np.int64)
+    return np.maximum(work.accepted - 1, 0)
+
+
+def _star_move(
+    state: FoilState, work: _Work, d: np.ndarray, halve: bool, start: np.ndarray | None = None
+) -> np.ndarray:
     """Apply the largest part of the move d the star guard accepts: vertices of faces that fail
     a check are halved (``halve``) or held, until none fails. Only the faces around vertices
     that changed are checked again. Returns the move made.
@@ -734,29 +748,40 @@ def _star_move(state: FoilState, work: _Work, d: np.ndarray, halve: bool) -> np.
     that way, the move is tried once more with every vertex's part across its ray from c cut so
     that its direction turns by less than a fraction of its faces' smallest corner angle, which
     cannot tip a face over (moves along the ray never change a face's orientation seen from c).
-    Only if that fails too is the whole move dropped."""
+    Only if that fails too is the whole move dropped.
+
+    ``start`` (with ``halve``): per vertex, halvings applied before the first check (see
+    _start_halvings); how many each vertex ended with is kept in work.accepted."""
     guard = work.star
     x = state.vertices
     moving = np.flatnonzero(d.any(axis=1))
     if len(moving) == 0:
         return d
     original = d.copy() if halve else None
-    if _star_trial(state, work, d, moving, halve):
+    halvings = None
+    if halve:
+        halvings = np.zeros(len(x), dtype=np.int64) if start is None else np.minimum(start, star.HALVINGS)
+        d *= np.ldexp(1.0, -halvings)[:, None]
+        work.accepted = halvings
+    if _star_trial(state, work, d, moving, halvings):
         return d
     guard.reject(x)
     if halve:
         d[:] = _across_ray_limited(state, work, original)
         moving = np.flatnonzero(d.any(axis=1))
-        if len(moving) and _star_trial(state, work, d, moving, halve):
+        work.accepted = halvings = np.zeros(len(x), dtype=np.int64)
+        if len(moving) and _star_trial(state, work, d, moving, halvings):
             return d
         guard.reject(x)
     d[:] = 0.0
     return d
 
 
-def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray, halve: bool) -> bool:
+def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray, halvings=None) -> bool:
     """One trial of _star_move: halve (then hold) the vertices of failing faces in place in d
-    until every check holds (the move is then made: True) or the rounds run out (False)."""
+    until every check holds (the move is then made: True) or the rounds run out (False).
+    ``halvings``: per vertex, the halvings made so far (counted up in place; a vertex is held
+    once it has had HALVINGS); without it every vertex is held at its first failure."""
     guard = work.star
     x = state.vertices
     f = state.faces
@@ -773,7 +798,12 @@ def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray
         moving = moving[d[moving].any(axis=1)]
         if len(moving) == 0:
             return False
-        d[moving] *= 0.5 if (halve and rnd < star.HALVINGS) else 0.0
+        if halvings is None:
+            d[moving] = 0.0
+        else:
+            more = halvings[moving] < star.HALVINGS
+            d[moving] *= np.where(more, 0.5, 0.0)[:, None]
+            halvings[moving] += np.where(more, 1, star.HALVINGS + 1 - halvings[moving])
         rows = np.unique(work.vf[_incident_slots(work, moving)])
     return False
 

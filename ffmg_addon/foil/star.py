@@ -41,6 +41,8 @@ STOCHASTIC_STEPS = 96
 # (holding a vertex can upset a neighbouring face, so a few rounds may chain; each is local).
 HALVINGS = 3
 ROUNDS = 64
+# Above this fraction of the faces, a check recomputes every face rather than the rows it needs.
+FULL_UPDATE_FRACTION = 0.6
 
 
 def float32_noise(centre: np.ndarray, half: np.ndarray) -> float:
@@ -90,9 +92,10 @@ class Frame:
     def update(self, x, faces, c, rows) -> None:
         """Recompute the rows (faces[rows]) at positions x."""
         f = faces[rows]
-        if len(f) > len(x):  # many rows: shift every vertex once, gather from the 3×V view
-            xt = (x - c).T
-            A, B, E = xt[:, f[:, 0]], xt[:, f[:, 1]], xt[:, f[:, 2]]
+        if len(f) > len(x):  # many rows: shift every vertex once, gather from a 3×V copy
+            xt = np.ascontiguousarray((x - c).T)
+            ft = np.ascontiguousarray(f.T)
+            A, B, E = (np.take(xt, ft[k], axis=1) for k in range(3))
         else:  # a few rows (a check's later rounds): shift only their corners
             g = np.ascontiguousarray((x[f] - c).transpose(1, 2, 0))
             A, B, E = g[0], g[1], g[2]
@@ -284,12 +287,18 @@ class StarGuard:
         self._saved_slack = self.slack[self._pidx]
         self._slack_start = self._saved_slack.copy()
 
+    def _update_rows(self, rows: np.ndarray):
+        """The rows to recompute for a change of the faces rows: all of them when rows are most
+        of the foil (a whole pass is cheaper than gathering and scattering rows). That gives the
+        same numbers: the corners of every other face are where they were last computed."""
+        return slice(None) if len(rows) > FULL_UPDATE_FRACTION * len(self.faces) else rows
+
     def check(self, y: np.ndarray, rows: np.ndarray):
         """Update the rows (faces whose corners moved; a subset of the trial's) to y and check
         them: orientation, and the points located in them, walked on from there. Returns
         (bad_faces, ok); ok is False if some point could not be located."""
         frame = self.frame
-        frame.update(y, self.faces, self.c, rows)
+        frame.update(y, self.faces, self.c, self._update_rows(rows))
         bad = np.zeros(len(self.faces), dtype=bool)
         bad[rows] = ~frame.oriented(self.noise, rows)
         changed = np.zeros(len(self.faces), dtype=bool)
@@ -327,6 +336,6 @@ class StarGuard:
     def reject(self, x: np.ndarray) -> None:
         """Undo the trial: back to the last accepted configuration x (rejections are rare, so
         the faces are recomputed rather than saved before every trial)."""
-        self.frame.update(x, self.faces, self.c, self._rows)
+        self.frame.update(x, self.faces, self.c, self._update_rows(self._rows))
         self.pf[self._pidx] = self._saved_pf
         self.slack[self._pidx] = self._saved_slack
