@@ -52,44 +52,50 @@ class ImplicitStepper:
 
     def matrix(self, damping: np.ndarray, kappa: np.ndarray, dt: float, free: np.ndarray) -> sp.csr_matrix:
         """C/Δt + L_κ on the free vertices; a fixed vertex's row and column are the identity's
-        (it does not move, so its edges only add to its free neighbours' diagonals)."""
+        (it does not move, so its edges only add to its free neighbours' diagonals). Its diagonal
+        is kept in self.diagonal."""
         e = self.edges
         both_free = free[e[:, 0]] & free[e[:, 1]]
         off = np.where(both_free, -kappa, 0.0)
         diag = damping / dt + np.bincount(e.ravel(), weights=np.repeat(kappa, 2), minlength=self.n)
         diag = np.where(free, diag, 1.0)
+        self.diagonal = diag
         data = self._matrix.data
         data[self._slot] = np.concatenate([off, off, diag])
         return self._matrix
 
     def step(self, force, damping, kappa, dt, free, iterations=CG_ITERATIONS, rtol=CG_RTOL) -> np.ndarray:
         """Δu (V×3) of (C/Δt + W) Δu = f on the free vertices (0 on the fixed ones), by Jacobi-
-        preconditioned conjugate gradients on the three coordinates at once."""
+        preconditioned conjugate gradients on the three coordinates at once. The vectors are
+        held 3×V: a pass over a row of V numbers is several times faster than over V rows of 3."""
         M = self.matrix(damping, kappa, dt, free)
-        b = np.where(free[:, None], force, 0.0)
-        inv_diag = 1.0 / M.diagonal()
-        x = (
-            np.zeros_like(b)
-            if self.last is None or self.last.shape != b.shape
-            else np.where(free[:, None], self.last, 0.0)
-        )
-        r = b - M @ x
-        z = r * inv_diag[:, None]
+        b = np.where(free, np.asarray(force, dtype=float).T, 0.0)
+        inv_diag = 1.0 / self.diagonal
+        warm = self.last is not None and self.last.shape == b.shape
+        x = np.where(free, self.last, 0.0) if warm else np.zeros_like(b)
+        r = b - self._product(M, x) if warm else b.copy()
+        z = r * inv_diag
         p = z.copy()
-        rz = np.einsum("ij,ij->j", r, z)
-        stop = (rtol**2) * np.maximum(np.einsum("ij,ij->j", b * inv_diag[:, None], b), 1e-300)
+        rz = np.einsum("ij,ij->i", r, z)
+        stop = (rtol**2) * np.maximum(np.einsum("ij,ij->i", b * inv_diag, b), 1e-300)
         for _ in range(iterations):
             if np.all(rz <= stop):
                 break
-            q = M @ p
-            pq = np.einsum("ij,ij->j", p, q)
-            alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
-            x += p * alpha
-            r -= q * alpha
-            z = r * inv_diag[:, None]
-            rz_new = np.einsum("ij,ij->j", r, z)
-            beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
-            p = z + p * beta
+            q = self._product(M, p)
+            pq = np.einsum("ij,ij->i", p, q)
+            alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)[:, None]
+            x += alpha * p
+            r -= alpha * q
+            np.multiply(r, inv_diag, out=z)
+            rz_new = np.einsum("ij,ij->i", r, z)
+            beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)[:, None]
+            p *= beta
+            p += z
             rz = rz_new
         self.last = x
-        return x
+        return np.ascontiguousarray(x.T)
+
+    @staticmethod
+    def _product(M, v):
+        """M applied to each row of v (3×V)."""
+        return np.stack([M @ v[k] for k in range(len(v))])
