@@ -132,6 +132,27 @@ def test_run_foil_keys_every_iteration(extension, run):
     np.testing.assert_allclose(got, result.vertices, atol=1e-4)
 
 
+def test_time_stepping_setting_reaches_the_core(extension, clean_scene):
+    """The sidebar's time_stepping choice is the one the core runs: with the paper's explicit
+    Euler the keyed frames are the core's explicit run, and they differ from the implicit one."""
+    scene = clean_scene
+    _settings(scene)
+    points = _blob()
+    cloud = _cloud(scene, points)
+    world = _world(cloud)
+    volumes = {}
+    for scheme in ("EXPLICIT", "IMPLICIT"):
+        scene.ffmg.time_stepping = scheme
+        bpy.context.view_layer.objects.active = cloud
+        assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+        foil = bpy.context.active_object
+        captured, result = _core_run(extension, scene, world)
+        _check_frames(scene, foil, captured, scene.frame_start)
+        assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
+        volumes[scheme] = captured[max(captured)][1]
+    assert volumes["IMPLICIT"] != pytest.approx(volumes["EXPLICIT"], rel=1e-3)
+
+
 def test_history_curves_agree_with_mesh_volume(extension, run):
     scene, _, foil, _ = run
     compat = _ops(extension, "compat")
