@@ -85,3 +85,52 @@ def test_non_finite_points_are_refused():
     p[4, 1] = np.inf
     with pytest.raises(FoilError, match="(?i)finite|nan|inf"):
         wrap(p, FAST)
+
+
+def _extreme(draw, lo, hi, log=False):
+    """A value in [lo, hi], often at an end (the limits are where absurd settings land)."""
+    end = draw(st.sampled_from(["lo", "hi", "inside"]))
+    if end == "lo":
+        return lo
+    if end == "hi":
+        return hi
+    if log:
+        return float(10.0 ** draw(st.floats(np.log10(lo), np.log10(hi))))
+    return draw(st.floats(lo, hi))
+
+
+@st.composite
+def foil_settings(draw):
+    """Settings anywhere inside their hard limits, both time-stepping schemes, both guards and
+    every pressure mode, on a small foil."""
+    return FoilParams(
+        subdivision_level=1,
+        deformation_max_iterations=draw(st.integers(1, 10)),
+        time_stepping=draw(st.sampled_from(["IMPLICIT", "EXPLICIT"])),
+        pressure_mode=draw(st.sampled_from(["GLOBAL_COM", "NORM", "LOCAL_COM"])),
+        guard=draw(st.sampled_from(["STAR", "GENERAL"])),
+        adaptive_time_step=draw(st.booleans()),
+        tension_only=draw(st.booleans()),
+        dt=_extreme(draw, 1e-6, 10.0, log=True),
+        stiffness=_extreme(draw, 0.0, 100.0),
+        strain_factor=_extreme(draw, 0.0, 1000.0),
+        max_strain=_extreme(draw, 0.0, 100.0),
+        pressure_scaling_factor=_extreme(draw, 0.0, 10000.0),
+        pressure_increment=_extreme(draw, 0.0, 1.0),
+        m_tol=_extreme(draw, 1e-6, 1.0, log=True),
+        smoothing_tol=_extreme(draw, 0.0, 1.0),
+        damping_factor=_extreme(draw, 0.0, 1.0),
+        snapping_tolerance=_extreme(draw, 1e-6, 1.0, log=True),
+    )
+
+
+@settings(max_examples=80, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(foil_settings(), st.integers(0, 3))
+def test_settings_anywhere_in_their_limits_keep_the_guarantees_or_are_refused(params, seed):
+    """Whatever a user dials in within the sliders' hard limits, the foil stays finite and keeps
+    its three guarantees (or the run is refused with a message): stiff or limp edges, tiny or
+    huge steps, either time-stepping scheme, either guard."""
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(60, 3)) * [1.0, 0.6, 0.3]
+    points[:15, 2] -= np.abs(points[:15, 0])  # a dent to move into
+    _check(points, params)
