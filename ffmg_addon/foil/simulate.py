@@ -43,6 +43,9 @@ PAIR_RADIUS_STEPS = 3.0
 SNAP_LOOKAHEAD = 4.0
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
+# Star guard: fewer edges than this to split wait for the next refinement (a split rebuilds the
+# guard, about the cost of an iteration, and a handful of edges change nothing visible).
+MIN_SPLITS = 16
 # The star guard's retry: how far a vertex's direction from c may turn, as a fraction of the
 # smallest corner angle of its faces (below ½, see _across_ray_limited)
 ACROSS_FRACTION = 0.4
@@ -664,8 +667,8 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     cand = cand[over]
     _, near = work.tree.query(0.5 * (a[over] + b[over]))
     long_ = cand[length[cand] > 2.0 * work.spacing[near]]
-    if len(long_) == 0:
-        return 0
+    if len(long_) < min(MIN_SPLITS, room // 2):
+        return 0  # rebuilding the guard costs more than an iteration: wait for more to split
     # longest first; a split adds one vertex (closure may add a few more)
     take = long_[np.argsort(-length[long_], kind="stable")[: max(1, room // 2)]]
     marked = np.zeros(len(e), dtype=bool)
