@@ -11,10 +11,12 @@ The linearly implicit step solves
 
 where L_κ is the vertex graph's Laplacian weighted by each edge's stiffness bound κ_e (the
 same κ the CFL estimate uses). Each edge's 3×3 tangent stiffness has eigenvalues dg/L and g/|d|,
-both at most κ_e, so W majorises the tangent stiffness K (W − K is positive semidefinite). For
-the linearised forces the error then propagates by I − (C/Δt + W)⁻¹K, whose eigenvalues lie in
-(0, 1] for any Δt: no step size makes it unstable, and Δu = 0 exactly where f = 0, so the fixed
-points are the paper's force balance. Using W rather than K keeps the system one V×V matrix for
+both at most κ_e in size, so −W ≤ K ≤ W. For the linearised forces the error then propagates by
+I − (C/Δt + W)⁻¹K. With tension-only edges K ≥ 0 and its eigenvalues lie in (0, 1] for any Δt:
+no step size makes it unstable. With compressed edges pushing (``tension_only`` off) they lie in
+(0, 2): only the compressive modes that are unstable in the ODE itself can grow, by less than
+twofold a step. Either way Δu = 0 exactly where f = 0, so the fixed points are the paper's force
+balance. Using W rather than K keeps the system one V×V matrix for
 the three coordinates, symmetric positive definite, so a few Jacobi-preconditioned conjugate
 gradient iterations (warm-started from the last step) solve it well enough: the step is a
 proposal, and the guards check whatever is proposed.
