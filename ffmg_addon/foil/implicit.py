@@ -27,7 +27,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-CG_ITERATIONS = 20  # enough for 1e-2 relative residual on the foils of the benchmark
+# At most this many CG iterations a step (warm-started, most steps stop at CG_RTOL well before:
+# 7 on average over 200 iterations on the bench's star cloud, 1 late in the run); 10 left that
+# foil a little looser after 200 iterations (vol/hull 0.060 against 0.058).
+CG_ITERATIONS = 20
 CG_RTOL = 1e-2
 
 
@@ -37,7 +40,6 @@ class ImplicitStepper:
     def __init__(self, edges: np.ndarray, n_vertices: int):
         self.edges = edges
         self.n = n_vertices
-        m = len(edges)
         rows = np.concatenate([edges[:, 0], edges[:, 1], np.arange(n_vertices)])
         cols = np.concatenate([edges[:, 1], edges[:, 0], np.arange(n_vertices)])
         # a CSR pattern with a known slot for every entry: order the entries by (row, col)
@@ -49,7 +51,6 @@ class ImplicitStepper:
             (np.zeros(len(order)), cols[order].astype(np.int32), indptr.astype(np.int32)),
             shape=(n_vertices, n_vertices),
         )
-        self._m = m
         self.last = None  # the last solution, the next solve's first guess
 
     def matrix(self, damping: np.ndarray, kappa: np.ndarray, dt: float, free: np.ndarray) -> sp.csr_matrix:

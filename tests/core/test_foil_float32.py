@@ -12,9 +12,6 @@ rounded.
 
 from __future__ import annotations
 
-import os
-import sys
-
 import numpy as np
 import pytest
 
@@ -138,15 +135,9 @@ def test_short_wrap_survives_float32(case):
 
 
 @pytest.fixture(scope="module")
-def focal_body():
+def focal_body(bench_clouds):
     """The project's own focal body (bench/clouds.py: exact trace, 3D DDA grid) as float32."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    sys.path.insert(0, os.path.join(here, "..", "..", "bench"))
-    try:
-        import clouds
-    finally:
-        sys.path.pop(0)
-    return _rounded(clouds.focal_body(ray_count=20_000, resolution=32, min_density=0.01))
+    return _rounded(bench_clouds.focal_body(ray_count=20_000, resolution=32, min_density=0.01))
 
 
 def test_focal_body_float32_every_iteration(focal_body):

@@ -7,9 +7,6 @@ brute-force ray casting and the geometry package, and that the guard really hold
 when a move would break a promise.
 """
 
-import os
-import sys
-
 import numpy as np
 import pytest
 
@@ -194,24 +191,16 @@ def test_general_guard_is_still_available_and_keeps_the_promises():
     assert len(self_intersections(res.vertices, res.faces)) == 0
 
 
-def _sliver_cloud(seed=2, n=300):
-    """The bench's star cloud (bench/clouds.py: a core ball and six arms) at 300 points. Its hull
-    has long thin triangles, so a finely subdivided foil is full of strips of slivers (the
-    children of one hull triangle)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    sys.path.insert(0, os.path.join(here, "..", "..", "bench"))
-    try:
-        import clouds
-    finally:
-        sys.path.pop(0)
-    return clouds.star(n, seed)
+# The sliver cloud: the bench's star cloud (bench/clouds.py: a core ball and six arms) at 300
+# points. Its hull has long thin triangles, so a finely subdivided foil is full of strips of
+# slivers (the children of one hull triangle).
 
 
-def test_moves_limited_across_the_rays_never_turn_a_face_over():
+def test_moves_limited_across_the_rays_never_turn_a_face_over(bench_clouds):
     """_across_ray_limited, against independent orientation determinants: on a subdivided hull
     full of slivers, random large moves cut to the limit leave every face positively oriented
     seen from c, and keep each move's part along the vertex's ray from c whole."""
-    pts = _sliver_cloud()
+    pts = bench_clouds.star(300, 2)
     st, work = _state_and_work(pts, FoilParams(subdivision_level=3))
     x, f, c = st.vertices, st.faces, work.star.c
     a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
@@ -241,7 +230,7 @@ def test_moves_limited_across_the_rays_never_turn_a_face_over():
         assert (np.einsum("ij,ij->i", a, np.cross(b, e)) <= 0).any()
 
 
-def test_a_finely_subdivided_foil_over_slivers_keeps_moving():
+def test_a_finely_subdivided_foil_over_slivers_keeps_moving(bench_clouds):
     """Holding a vertex can tip over the next sliver of a strip (the children of one thin hull
     triangle), one face per round. When the rounds ran out, the whole move was dropped, for every
     vertex. That froze this foil, level 6 over the 300-point star's hull (65k vertices), from its
@@ -249,7 +238,7 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving():
     the move is retried cut across the rays: the foil must move every iteration and keep its
     promises (checked independently: orientation from c at every iteration, winding numbers
     where it froze and at the end)."""
-    pts = _sliver_cloud()
+    pts = bench_clouds.star(300, 2)
     params = FoilParams(subdivision_level=6, deformation_max_iterations=14)
     st = simulate.start(pts, params)
     c = simulate._work_for(st, pts, params).com
@@ -269,12 +258,12 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving():
     assert volume(st.to_cloud(), st.faces) < 0.98 * v0
 
 
-def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch):
+def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch, bench_clouds):
     """Point location by walking, against brute force: on a subdivided hull full of slivers
     (far from Delaunay, where a walk by the most negative cone coordinate can go round in a
     cycle), walks started at random faces end in the face whose cone holds the point."""
     monkeypatch.setattr(star, "STOCHASTIC_STEPS", 5000)
-    pts = _sliver_cloud(seed=1, n=1500)
+    pts = bench_clouds.star(1500, 1)
     st, work = _state_and_work(pts, FoilParams(subdivision_level=2))
     guard, frame = work.star, work.star.frame
     pf = np.random.default_rng(3).integers(0, len(st.faces), len(guard.P))
