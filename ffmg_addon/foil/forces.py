@@ -53,7 +53,7 @@ def elastic_forces(x, edges, rest, S, stiffness, max_strain, strain_factor, tens
 
     Returns (forces V×3, kappa E): kappa bounds the edge's tangent stiffness (for the CFL bound).
     """
-    d = x[edges[:, 1]] - x[edges[:, 0]]
+    d = np.take(x, edges[:, 1], axis=0) - np.take(x, edges[:, 0], axis=0)  # take: rows 3-4× faster than x[i]
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     safe = np.maximum(length, 1e-300)
     strain = (length - rest) / rest
@@ -65,8 +65,8 @@ def elastic_forces(x, edges, rest, S, stiffness, max_strain, strain_factor, tens
 
 def face_geometry(x, faces):
     """(doubled-area normal vectors F×3, areas F, unit normals F×3)."""
-    a = x[faces[:, 0]]
-    cr = np.cross(x[faces[:, 1]] - a, x[faces[:, 2]] - a)
+    a, b, c = (np.take(x, faces[:, k], axis=0) for k in range(3))
+    cr = np.cross(b - a, c - a)
     dbl = np.sqrt(np.einsum("ij,ij->i", cr, cr))
     unit = cr / np.maximum(dbl, 1e-300)[:, None]
     return cr, 0.5 * dbl, unit

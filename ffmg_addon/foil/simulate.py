@@ -265,12 +265,12 @@ class _Work:
 
 def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra: dict) -> dict:
     f = state.faces
-    a, b, c = y[f[:, 0]], y[f[:, 1]], y[f[:, 2]]
+    a, b, c = (np.take(y, f[:, k], axis=0) for k in range(3))  # rows by take: 3-4× faster than y[i]
     cr = np.cross(b - a, c - a)
     vol = float(np.einsum("ij,ij->", a, cr) / 6.0)
     area = float(0.5 * np.sqrt(np.einsum("ij,ij->i", cr, cr)).sum())
     e = work.edges
-    de = y[e[:, 1]] - y[e[:, 0]]
+    de = np.take(y, e[:, 1], axis=0) - np.take(y, e[:, 0], axis=0)
     length = np.sqrt(np.einsum("ij,ij->i", de, de))
     nn = np.minimum.reduceat(length[work.ve], work.ve_ptr[:-1])  # every vertex has edges
     s = {
@@ -568,12 +568,12 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
     for attempt in range(5):
         if len(moved) == 0:
             break
-        fm = np.unique(work.vf[_incident_slots(work, moved)])
+        fm = _incident_faces(work, moved)
         _, a_new, u_new = forces.face_geometry(x + d, f[fm])
         bad = (np.einsum("ij,ij->i", u_new, unit_old[fm]) < MAX_TURN_COS) | (a_new < MIN_FACE_AREA)
         if not bad.any():
             break
-        vb = np.unique(f[fm[bad]].ravel())
+        vb = _index_set(f[fm[bad]].ravel(), len(x))
         d[vb] *= 0.0 if attempt == 4 else 0.5
         moved = vb
 
@@ -788,7 +788,7 @@ def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray
     guard = work.star
     x = state.vertices
     f = state.faces
-    rows = np.unique(work.vf[_incident_slots(work, moving)])
+    rows = _incident_faces(work, moving)
     guard.start_trial(rows)
     for rnd in range(star.ROUNDS):
         bad, ok = guard.check(x + d, rows)
@@ -797,7 +797,7 @@ def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray
             return True
         if not ok or rnd == star.ROUNDS - 1:
             return False
-        moving = np.unique(f[bad].ravel())
+        moving = _index_set(f[bad].ravel(), len(x))
         moving = moving[d[moving].any(axis=1)]
         if len(moving) == 0:
             return False
@@ -807,7 +807,7 @@ def _star_trial(state: FoilState, work: _Work, d: np.ndarray, moving: np.ndarray
             more = halvings[moving] < star.HALVINGS
             d[moving] *= np.where(more, 0.5, 0.0)[:, None]
             halvings[moving] += np.where(more, 1, star.HALVINGS + 1 - halvings[moving])
-        rows = np.unique(work.vf[_incident_slots(work, moving)])
+        rows = _incident_faces(work, moving)
     return False
 
 
@@ -1190,6 +1190,19 @@ def _guard_pairs(state: FoilState, work: _Work, d: np.ndarray):
             d[:] = 0.0
     rel = _pair_motion(d, f, work.pi, work.pj)
     return rel, (rel > 0) & (work.pacc + rel >= 0.999 * work.pdist - SKIN)
+
+
+def _index_set(index: np.ndarray, n: int) -> np.ndarray:
+    """np.unique of indices in [0, n), by a mask instead of a sort: the faces around the moving
+    vertices, every round of a check."""
+    mask = np.zeros(n, dtype=bool)
+    mask[index] = True
+    return np.flatnonzero(mask)
+
+
+def _incident_faces(work: _Work, verts: np.ndarray) -> np.ndarray:
+    """The faces around the given vertices, sorted, each once."""
+    return _index_set(work.vf[_incident_slots(work, verts)], len(work.vf) // 3)  # vf lists each face 3 times
 
 
 def _incident_slots(work: _Work, verts: np.ndarray) -> np.ndarray:

@@ -97,7 +97,7 @@ class Frame:
             ft = np.ascontiguousarray(f.T)
             A, B, E = (np.take(xt, ft[k], axis=1) for k in range(3))
         else:  # a few rows (a check's later rounds): shift only their corners
-            g = np.ascontiguousarray((x[f] - c).transpose(1, 2, 0))
+            g = np.ascontiguousarray((np.take(x, f, axis=0) - c).transpose(1, 2, 0))
             A, B, E = g[0], g[1], g[2]
         cones = np.empty((3, 3, len(f)))
         for k, (u, v) in enumerate(((B, E), (E, A), (A, B))):
@@ -124,7 +124,7 @@ class Frame:
     def cone_coords(self, f: np.ndarray, P: np.ndarray) -> np.ndarray:
         """(m, 3): P·(cone normal k) of each point P (relative to c) in its face f, un-normalised
         (divide by det for the cone coordinates β)."""
-        return np.einsum("kjm,mj->mk", self.cones[:, :, f], P)
+        return np.einsum("kjm,mj->mk", np.take(self.cones, f, axis=2), P)
 
     def min_corner_sine(self, radii: np.ndarray) -> np.ndarray:
         """Per face, the smallest sine of the angle between a corner's ray from c and the plane
@@ -145,8 +145,8 @@ class Frame:
     def inside_distance(self, f: np.ndarray, P: np.ndarray) -> np.ndarray:
         """Distance of the points P (relative to c) inside the plane of their faces f (negative:
         outside)."""
-        n = self.normal[:, f]
-        return (np.einsum("jm,jm->m", self.A[:, f], n) - np.einsum("mj,jm->m", P, n)) / np.maximum(
+        n = np.take(self.normal, f, axis=1)
+        return (np.einsum("jm,jm->m", np.take(self.A, f, axis=1), n) - np.einsum("mj,jm->m", P, n)) / np.maximum(
             self.norm_n[f], 1e-300
         )
 
@@ -207,7 +207,7 @@ class StarGuard:
             if len(todo) == 0:
                 break
             f = pf[todo]
-            P = self.P[todo]
+            P = np.take(self.P, todo, axis=0)
             beta = self._cone_coords(frame, f, P)
             tol = 1e-12 * np.sqrt(np.einsum("ij,ij->i", P, P)) * frame.cone_norms[f]
             if step < WALK_STEPS:
@@ -319,7 +319,7 @@ class StarGuard:
             left = self._search(frame, self.pf, left, cKDTree(frame.directions()))
         if len(left):
             return bad, False
-        slack = frame.inside_distance(self.pf[idx], self.P[idx])
+        slack = frame.inside_distance(self.pf[idx], np.take(self.P, idx, axis=0))
         self.slack[idx] = slack
         off = slack < np.minimum(self.margin, start_slack)
         if self.targets is not None:
