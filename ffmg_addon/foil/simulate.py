@@ -49,6 +49,21 @@ MIN_SPLITS = 16
 # The star guard's retry: how far a vertex's direction from c may turn, as a fraction of the
 # smallest corner angle of its faces (below ½, see _across_ray_limited)
 ACROSS_FRACTION = 0.4
+# The iteration state in _Work that decides the next steps, kept in FoilState.motion (and saved
+# with it as "motion_<name>"): each vertex's last step and its reversal damping (_damp_reversals),
+# the halvings its last move needed (_start_halvings), the implicit solve's last solution (the
+# next solve's first guess), and LOCAL_COM's local centres with their age. Name -> dtype. The
+# general guard's point budgets and pair lists are not kept: a resumed run under it rebuilds
+# them, keeping every promise, and its steps may differ from an uninterrupted run's.
+MOTION = {
+    "last_move": np.float64,
+    "damping": np.float64,
+    "accepted": np.int64,
+    "solver_guess": np.float64,
+    "local_centres": np.float64,
+    "local_age": np.int64,
+}
+MOTION_PREFIX = "motion_"
 
 
 @dataclass
@@ -70,6 +85,9 @@ class FoilState:
     initial_vertices: int = 0
     test_vertices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     warnings: list = field(default_factory=list)
+    # How the foil was moving, so a resumed run (after saving, or when Blender's Step Foil builds
+    # the work afresh) takes the very steps an uninterrupted run takes: name -> array, see MOTION.
+    motion: dict = field(default_factory=dict)
     _cache: object = field(default=None, repr=False, compare=False)
 
     def to_cloud(self, x: np.ndarray | None = None) -> np.ndarray:
@@ -77,9 +95,13 @@ class FoilState:
         return x * self.half + self.centre
 
     def to_dict(self) -> dict:
-        """Plain numpy arrays / numbers / strings (np.savez-able)."""
+        """Plain numpy arrays / numbers / strings (np.savez-able): a snapshot, the arrays copied
+        (the run goes on changing its own in place)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if not f.name.startswith("_")}
+        d = {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in d.items()}
         d["warnings"] = np.array(self.warnings, dtype=str)
+        for name, value in d.pop("motion").items():
+            d[MOTION_PREFIX + name] = np.array(value)
         for k in ("iteration", "ramp", "n_points", "flat", "converged", "initial_vertices"):
             d[k] = np.asarray(d[k])
         return d
@@ -103,6 +125,11 @@ class FoilState:
             initial_vertices=int(g.get("initial_vertices", len(g["vertices"]))),
             test_vertices=g.get("test_vertices", np.zeros(0)).astype(np.int64),
             warnings=[str(w) for w in g.get("warnings", [])],
+            motion={
+                k[len(MOTION_PREFIX) :]: g[k].astype(MOTION[k[len(MOTION_PREFIX) :]])
+                for k in g
+                if k.startswith(MOTION_PREFIX) and k[len(MOTION_PREFIX) :] in MOTION
+            },
         )
 
 
@@ -351,10 +378,37 @@ def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
         raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
     work = _Work(state, q, params)
     work.points_ref = points
+    _resume_motion(state, work)
     if params.guard == "STAR" and not _start_star(state, work):
         _warn(state, "The foil is not star-shaped from the cloud's centre of mass: the general (slower) guard runs")
     state._cache = work
     return work
+
+
+def _resume_motion(state: FoilState, work: _Work) -> None:
+    """Take up the run's motion where it was kept (a state loaded, or new work for a new call);
+    arrays that no longer fit the foil are dropped by their users, as after a refinement."""
+    motion = state.motion
+    work.last_move = motion.get("last_move")
+    work.damping = motion.get("damping")
+    work.accepted = motion.get("accepted")
+    work.stepper.last = motion.get("solver_guess")
+    work.local_centres = motion.get("local_centres")
+    work.local_age = int(motion.get("local_age", 0))
+
+
+def _keep_motion(state: FoilState, work: _Work) -> None:
+    """Point state.motion at the work's motion after an iteration (no copies: the iterations
+    after it replace these arrays rather than change them)."""
+    kept = {
+        "last_move": work.last_move,
+        "damping": work.damping,
+        "accepted": work.accepted,
+        "solver_guess": work.stepper.last,
+        "local_centres": work.local_centres,
+        "local_age": np.int64(work.local_age) if work.local_centres is not None else None,
+    }
+    state.motion = {name: value for name, value in kept.items() if value is not None}
 
 
 def _start_star(state: FoilState, work: _Work, frame=None, hint=None) -> bool:
@@ -420,6 +474,7 @@ def step(
         if state.converged:
             break
         stats = _iterate(state, work, params)
+        _keep_motion(state, work)
         if history is not None:
             history.append(stats)
         if on_iteration is not None:

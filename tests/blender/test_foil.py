@@ -219,6 +219,25 @@ def test_save_reload_and_step(extension, run, tmp_path):
         assert len(compat.keys_of(compat.find_fcurve(foil, f'["{prop}"]'))) == k_last + 3
 
 
+def test_stepping_on_keys_the_uninterrupted_run(extension, run, tmp_path):
+    """Run, save, reload, then Step Foil twice: every keyed frame is the core's uninterrupted run
+    of all the iterations (the foil's motion is stored with its state)."""
+    scene, cloud, foil, world = run
+    name = foil.name
+    path = str(tmp_path / "foil.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    bpy.context.view_layer.objects.active = foil = bpy.data.objects[name]
+    assert bpy.ops.ffmg.step_foil(iterations=3) == {"FINISHED"}
+    assert bpy.ops.ffmg.step_foil(iterations=3) == {"FINISHED"}
+    foil = bpy.data.objects[name]
+    assert foil["ffmg_iterations"] == ITERATIONS + 6
+    captured, result = _core_run(extension, scene, world, iterations=ITERATIONS + 6)
+    assert len(foil.data.vertices) == len(result.vertices)
+    _check_frames(scene, foil, captured, 5)
+
+
 def test_cancelled_modal_run_leaves_a_valid_foil(extension, clean_scene):
     scene = clean_scene
     _settings(scene, iterations=40)
@@ -237,6 +256,8 @@ def test_cancelled_modal_run_leaves_a_valid_foil(extension, clean_scene):
     # a stopped foil continues like any other
     assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}
     assert foil["ffmg_iterations"] == 5
+    captured, _ = _core_run(extension, scene, points, iterations=5)  # as if never stopped
+    _check_frames(scene, foil, captured, scene.frame_start)
 
 
 def _winding(vertices, faces, points):

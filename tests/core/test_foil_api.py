@@ -114,6 +114,49 @@ def test_resume_from_saved_state():
         step(st2, pts[:-1], p, n=1)
 
 
+@pytest.mark.parametrize(
+    "settings",
+    [{}, {"time_stepping": "EXPLICIT"}, {"pressure_mode": "NORM"}, {"pressure_mode": "LOCAL_COM"}],
+    ids=["implicit", "explicit", "norm", "local_com"],
+)
+def test_a_resumed_run_takes_the_uninterrupted_steps(bench_clouds, settings):
+    """Stopped, saved, loaded and stepped on (with the cloud passed anew, as Blender's Step Foil
+    does), the foil is bit for bit the one an uninterrupted run makes: the star guard's motion
+    (reversal damping, halvings, the implicit solve's first guess, local centres) is saved with
+    the state. 23 iterations pass four contact refinements, the split after 11 falls between."""
+    pts = bench_clouds.star(600, 2)
+    p = FoilParams(subdivision_level=2, deformation_max_iterations=40, **settings)
+    whole = start(pts, p)
+    step(whole, pts, p, n=23)
+    part = start(pts, p)
+    step(part, pts, p, n=11)
+    assert part.motion  # something to keep
+    buf = io.BytesIO()
+    np.savez(buf, **part.to_dict())
+    buf.seek(0)
+    with np.load(buf) as z:
+        resumed = FoilState.from_dict(dict(z))
+    step(resumed, pts.copy(), p, n=12)
+    assert resumed.iteration == whole.iteration == 23
+    assert len(whole.vertices) > len(part.vertices)  # refined after the split
+    np.testing.assert_array_equal(resumed.faces, whole.faces)
+    np.testing.assert_array_equal(resumed.vertices, whole.vertices)
+    np.testing.assert_array_equal(resumed.fixed, whole.fixed)
+    np.testing.assert_array_equal(resumed.rest, whole.rest)
+
+
+def test_a_saved_state_does_not_change_with_the_run_after_it():
+    pts = _blob(3)
+    p = FoilParams(**FAST)
+    st = start(pts, p)
+    step(st, pts, p, n=5)
+    saved = st.to_dict()
+    kept = {k: np.array(v) for k, v in saved.items()}
+    step(st, pts, p, n=5)
+    for k, v in saved.items():
+        np.testing.assert_array_equal(v, kept[k], err_msg=k)
+
+
 def test_dt_above_cfl_is_clamped_with_a_warning():
     res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, time_stepping="EXPLICIT", **FAST))
     assert any("CFL" in w for w in res.warnings)
