@@ -10,7 +10,9 @@ Sections:
    the paper's defaults), measured by ``bench/metrics.py``;
 2. scaling (issue 6): cloud sizes 1e3 … 1e6 and foils of ~1k … ~200k vertices, time per
    iteration, total time and peak memory, beside CGAL on the same clouds;
-3. optics: the output of ``bench/bench_optics.py`` (another engineer's script), at several ray counts.
+3. where an iteration's time goes: the output of ``bench/bench_floor.py`` (the guarded iteration by
+   phase, and the paper's bare Step 3 through the core and as lean as numpy allows);
+4. optics: the output of ``bench/bench_optics.py`` (another engineer's script), at several ray counts.
 
 Every case runs in its own subprocess (``--worker``), so a crash or a hang costs only that case
 and ``ru_maxrss`` is that case's peak memory. Time is bounded: a global budget is shared out over
@@ -385,8 +387,8 @@ class Plan:
                 # what the goals are read from: these run in full whenever the time left holds them,
                 # whatever the long scaling cases after them are owed.
                 share = min(nominal, max(self.clock.remaining(), 0.0))
-            if task.get("kind") == "optics":
-                res = run_optics(task, max(share, 0.5 * nominal), max(20.0, self.clock.remaining() + 30.0))
+            if task.get("kind") in ("optics", "floor"):
+                res = run_script(task, max(share, 0.5 * nominal), max(20.0, self.clock.remaining() + 30.0))
             elif share < 0.5 * overhead or (budget and share - overhead < min(2.0, 0.25 * budget)):
                 res = {"task": task, "ok": False, "error": "skipped: time", "skipped": True}
             else:
@@ -406,6 +408,8 @@ class Plan:
 def _short(res):
     if not res.get("ok"):
         return res.get("error", "failed")
+    if res.get("task", {}).get("kind") in ("optics", "floor"):
+        return f"{res.get('seconds', 0):.1f} s"
     m = res.get("metrics", {})
     parts = [f"{res.get('seconds', 0):.2f} s", f"V={m.get('vertices')}"]
     if res.get("iterations") is not None:
@@ -422,15 +426,15 @@ def _short(res):
 # --------------------------------------------------------------------------- optics
 
 
-def run_optics(task, seconds, limit):
-    """Run bench/bench_optics.py; return its stdout. If it prints Blender's exit-time leak report and
-    then hangs (seen with bpy 4.5 after its operator timings), it is killed a few seconds later and
-    its output kept."""
+def run_script(task, seconds, limit):
+    """Run task["script"] (bench/bench_optics.py or bench/bench_floor.py); return its stdout and
+    Markdown. If it prints Blender's exit-time leak report and then hangs (seen with bpy 4.5 after
+    the optics script's operator timings), it is killed a few seconds later and its output kept."""
     import threading
 
-    script = os.path.join(HERE, "bench_optics.py")
+    script = os.path.join(HERE, task["script"])
     if not os.path.exists(script):
-        return {"task": task, "ok": False, "error": "bench/bench_optics.py not present"}
+        return {"task": task, "ok": False, "error": f"bench/{task['script']} not present"}
     timeout = min(limit, 3 * seconds + 30)
     t = time.monotonic()
     extra, md_path = [], None
@@ -520,7 +524,18 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         # the cast_rays operator; repeat 1 because its default of 3 takes ~80 s at 200k rays.
         runs = [(["--rays", "20000", "--repeat", "1"], 10.0)] if q else _optics_runs()
         for args, nominal in runs:
-            plan.add("optics", tuple(args), {"kind": "optics", "args": args}, overhead=nominal)
+            plan.add(
+                "optics", tuple(args), {"kind": "optics", "script": "bench_optics.py", "args": args}, overhead=nominal
+            )
+    if not a.no_floor:
+        # (nominal seconds measured here): two foils run 60 iterations, then 3 × 20 timed, four ways
+        args = ["--levels", "2,3", "--warmup", "10", "--iterations", "5", "--repeat", "1"] if q else []
+        plan.add(
+            "floor",
+            tuple(args),
+            {"kind": "floor", "script": "bench_floor.py", "args": args},
+            overhead=15.0 if q else 90.0,
+        )
     if not a.no_scaling:
         scale_budget = 2.0 if q else 240.0  # the big cases run their 200 iterations when the global budget allows
         sample = 20_000
@@ -876,10 +891,34 @@ def optics_section(results) -> list[str]:
     return out
 
 
+def floor_section(results) -> list[str]:
+    rows = [(k, r) for k, r in results.items() if k[0] == "floor"]
+    if not rows:
+        return []
+    out = [
+        "## Where an iteration's time goes (`bench/bench_floor.py`)",
+        "",
+        "The whole guarded iteration split by phase, and the paper's Step 3 alone (elastic and pressure "
+        "forces, explicit Euler; no guard, snapping, smoothing or history), through the core's functions and "
+        "written as lean as numpy allows (the fastest form of it we found): a floor for any numpy "
+        "implementation of the paper's iteration, before any promise is checked.",
+        "",
+    ]
+    for (_, args), r in rows:
+        command = " ".join(["bench/bench_floor.py", *args])
+        out.append(f"`{command}` ({r.get('wall_seconds', 0):.0f} s)")
+        out.append("")
+        if r.get("markdown"):
+            out += [r["markdown"], ""]
+        if not r.get("ok"):
+            out += [f"*{r.get('error')}*", ""]
+    return out
+
+
 def failures_section(results) -> list[str]:
     out = []
     for k, r in results.items():
-        if r.get("ok") or r.get("skipped") or k[0] == "optics":
+        if r.get("ok") or r.get("skipped") or k[0] in ("optics", "floor"):
             continue
         out.append(f"- {k[0]} {k[1]}: {r.get('error')}")
         tb = r.get("traceback")
@@ -956,6 +995,7 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
             "Cloud size 10⁶ and foils of ~200k vertices run only if the budget allows; otherwise marked above.",
             "",
         ]
+    lines += floor_section(results)
     lines += optics_section(results)
     lines += failures_section(results)
     with open(path, "w") as fh:
@@ -974,6 +1014,7 @@ def main(argv=None) -> int:
     ap.add_argument("--clouds", default="", help="comma-separated subset of " + ",".join(CLOUD_ORDER))
     ap.add_argument("--no-scaling", action="store_true")
     ap.add_argument("--no-optics", action="store_true")
+    ap.add_argument("--no-floor", action="store_true", help="skip bench/bench_floor.py (where the time goes)")
     ap.add_argument("--json", default="", help="also dump the raw results here")
     ap.add_argument("--worker", nargs=2, metavar=("TASK", "OUT"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
