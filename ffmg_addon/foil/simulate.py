@@ -753,6 +753,7 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
     state.point_id = np.concatenate([state.point_id, np.full(nv2 - nv, -1, dtype=np.int64)])
     state.rest = rest
     guard, work.star = work.star, None
+    guess = work.stepper.last
     work.connectivity(state)
     child = np.empty(len(f), dtype=np.int64)
     child[parent] = np.arange(len(faces))  # a piece of each old face: where its points' walks start
@@ -764,8 +765,31 @@ def _refine_star(state: FoilState, work: _Work, params: FoilParams) -> int:
         return 0
     if work.snap_reach is not None:
         work.snap_reach = np.concatenate([work.snap_reach, np.zeros(nv2 - nv)])
+    _carry_motion(work, guess, e[split], nv)
     work.mobility_dirty = True
     return int(len(split))
+
+
+def _carry_motion(work: _Work, guess, ends: np.ndarray, nv: int) -> None:
+    """After a refinement, the old vertices keep their motion and each new midpoint (vertex nv + k
+    on the edge ends[k]) takes its edge's: the mean of its ends' last steps, reversal damping and
+    first guesses for the implicit solve, and the fewer of their halvings. Dropping it all would
+    restart every held vertex from its whole move and the solve from zero, costing check rounds
+    and CG iterations for several iterations after each refinement."""
+
+    def extended(values, combine, axis=0):
+        if values is None or values.shape[axis] != nv:
+            return None
+        a, b = np.take(values, ends[:, 0], axis=axis), np.take(values, ends[:, 1], axis=axis)
+        return np.concatenate([values, combine(a, b)], axis=axis)
+
+    def mean(a, b):
+        return 0.5 * (a + b)
+
+    work.last_move = extended(work.last_move, mean)
+    work.damping = extended(work.damping, mean)
+    work.accepted = extended(work.accepted, np.minimum)
+    work.stepper.last = extended(guess, mean, axis=1)
 
 
 def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
