@@ -41,6 +41,11 @@ BUDGET_CAP_STEPS = 3.0
 PAIR_RADIUS_STEPS = 3.0
 # Star guard snapping: distances to cloud points are looked up this many tolerances ahead.
 SNAP_LOOKAHEAD = 4.0
+# Star guard snapping: a vertex whose snap the guard refused k times in a row waits
+# 2^(k-1) - 1 iterations before it tries again, at most 2^SNAP_BACKOFF - 1. On the 10^4-point
+# star, 99.4% of 201k snap trials in 200 iterations were refused, the same few hundred vertices
+# each iteration (late in the run 760 an iteration, none accepted).
+SNAP_BACKOFF = 4
 # Contact refinement runs every this many iterations.
 REFINE_EVERY = 5
 # Star guard: fewer edges than this to split wait for the next refinement (a split rebuilds the
@@ -51,17 +56,21 @@ MIN_SPLITS = 16
 ACROSS_FRACTION = 0.4
 # The iteration state in _Work that decides the next steps, kept in FoilState.motion (and saved
 # with it as "motion_<name>"): each vertex's last step and its reversal damping (_damp_reversals),
-# the halvings its last move needed (_start_halvings), the implicit solve's last solution (the
-# next solve's first guess), and LOCAL_COM's local centres with their age. Name -> dtype. The
+# the halvings its last move started with and needed (_start_halvings), its refused snaps and
+# their wait (_snap_star), the implicit solve's last solution (the next solve's first guess),
+# and LOCAL_COM's local centres with their age. Name -> dtype. The
 # general guard's point budgets and pair lists are not kept: a resumed run under it rebuilds
 # them, keeping every promise, and its steps may differ from an uninterrupted run's.
 MOTION = {
     "last_move": np.float64,
     "damping": np.float64,
     "accepted": np.int64,
+    "started": np.int64,
     "solver_guess": np.float64,
     "local_centres": np.float64,
     "local_age": np.int64,
+    "snap_refusals": np.int64,
+    "snap_wait": np.int64,
 }
 MOTION_PREFIX = "motion_"
 
@@ -183,7 +192,10 @@ class _Work:
         self.unclaimed_tree = None  # star guard: (cKDTree, point ids) of the points not yet claimed
         self.last_move = None  # star guard: each vertex's last step, and its reversal damping
         self.damping = None
-        self.accepted = None  # star guard: per vertex, how many halvings its last move needed
+        self.accepted = None  # star guard: per vertex, how many halvings its last move needed,
+        self.started = None  # and how many it started with
+        self.snap_refusals = None  # star guard: per vertex, its snaps refused in a row, and the
+        self.snap_wait = None  # iterations it waits before the next try (SNAP_BACKOFF)
         self.topology(state)
 
     def topology(self, state: FoilState):
@@ -392,9 +404,12 @@ def _resume_motion(state: FoilState, work: _Work) -> None:
     work.last_move = motion.get("last_move")
     work.damping = motion.get("damping")
     work.accepted = motion.get("accepted")
+    work.started = motion.get("started")
     work.stepper.last = motion.get("solver_guess")
     work.local_centres = motion.get("local_centres")
     work.local_age = int(motion.get("local_age", 0))
+    work.snap_refusals = motion.get("snap_refusals")
+    work.snap_wait = motion.get("snap_wait")
 
 
 def _keep_motion(state: FoilState, work: _Work) -> None:
@@ -404,9 +419,12 @@ def _keep_motion(state: FoilState, work: _Work) -> None:
         "last_move": work.last_move,
         "damping": work.damping,
         "accepted": work.accepted,
+        "started": work.started,
         "solver_guess": work.stepper.last,
         "local_centres": work.local_centres,
         "local_age": np.int64(work.local_age) if work.local_centres is not None else None,
+        "snap_refusals": work.snap_refusals,
+        "snap_wait": work.snap_wait,
     }
     state.motion = {name: value for name, value in kept.items() if value is not None}
 
@@ -789,7 +807,12 @@ def _carry_motion(work: _Work, guess, ends: np.ndarray, nv: int) -> None:
     work.last_move = extended(work.last_move, mean)
     work.damping = extended(work.damping, mean)
     work.accepted = extended(work.accepted, np.minimum)
+    work.started = extended(work.started, np.minimum)
     work.stepper.last = extended(guess, mean, axis=1)
+    new = np.zeros(len(ends), dtype=np.int64)  # a new vertex has had no snap refused
+    for name in ("snap_refusals", "snap_wait"):
+        values = getattr(work, name)
+        setattr(work, name, None if values is None or len(values) != nv else np.concatenate([values, new]))
 
 
 def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
@@ -808,14 +831,17 @@ def _damp_reversals(work: _Work, d: np.ndarray, s: np.ndarray):
 
 
 def _start_halvings(work: _Work, nv: int) -> np.ndarray:
-    """Per vertex, the halvings its move starts with: one fewer than its last move needed. A
-    vertex pressed against the cloud is held iteration after iteration, and trying its whole
-    move again each time would cost a round of checks over its faces per halving; starting it
-    where it last stopped saves those rounds, and the move grows back twofold per iteration
-    once it is accepted whole."""
+    """Per vertex, the halvings its move starts with: one fewer than its last move needed if
+    that move was accepted as it started, as many if it had to be halved further. A vertex
+    pressed against the cloud is held iteration after iteration, and trying its whole move
+    again each time would cost a round of checks over its faces per halving; starting it where
+    it last stopped saves those rounds. Its move grows back twofold per accepted iteration, and
+    a vertex that was just halved waits an iteration before trying to grow (else the pressed
+    ones fail a round of checks every iteration)."""
     if work.accepted is None or len(work.accepted) != nv:
         return np.zeros(nv, dtype=np.int64)
-    return np.maximum(work.accepted - 1, 0)
+    started = work.started if work.started is not None and len(work.started) == nv else work.accepted
+    return np.where(work.accepted > started, work.accepted, np.maximum(work.accepted - 1, 0))
 
 
 def _star_move(
@@ -844,6 +870,7 @@ def _star_move(
     if halve:
         halvings = np.zeros(len(x), dtype=np.int64) if start is None else np.minimum(start, star.HALVINGS)
         d *= np.ldexp(1.0, -halvings)[:, None]
+        work.started = halvings.copy()
         work.accepted = halvings
     if _star_trial(state, work, d, moving, halvings):
         return d
@@ -852,6 +879,7 @@ def _star_move(
         d[:] = _across_ray_limited(state, work, original)
         moving = np.flatnonzero(d.any(axis=1))
         work.accepted = halvings = np.zeros(len(x), dtype=np.int64)
+        work.started = halvings.copy()
         if len(moving) and _star_trial(state, work, d, moving, halvings):
             return d
         guard.reject(x)
@@ -920,7 +948,10 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
 
     Each vertex keeps a lower bound of its distance to the nearest unclaimed point (``reach``:
     measured up to SNAP_LOOKAHEAD tolerances, less its moves since); only vertices whose bound
-    has fallen below the tolerance are looked up again (claims only take points away)."""
+    has fallen below the tolerance are looked up again (claims only take points away).
+
+    A vertex whose snap is refused does not try again in this iteration, and after repeated
+    refusals waits before it does (SNAP_BACKOFF): its neighbourhood has to change first."""
     x = state.vertices
     nv, n = len(x), len(work.q)
     tol = params.snapping_tolerance
@@ -929,7 +960,12 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
     if reach is None or len(reach) != nv:
         reach = work.snap_reach = np.zeros(nv)
     reach -= disp
-    cand = np.flatnonzero(~state.fixed & (reach < tol))
+    if work.snap_wait is None or len(work.snap_wait) != nv:
+        work.snap_refusals = np.zeros(nv, dtype=np.int64)
+        work.snap_wait = np.zeros(nv, dtype=np.int64)
+    work.snap_wait = wait = np.maximum(work.snap_wait - 1, 0)  # iterations until the next try
+    work.snap_refusals = refusals = work.snap_refusals.copy()
+    cand = np.flatnonzero(~state.fixed & (reach < tol) & (wait == 0))
     if len(cand) == 0:
         return out
     limit = work.star.step_limit(work.vf_ptr, work.vf)
@@ -957,6 +993,9 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
         moved = _star_move(state, work, d, halve=False)
         guard.targets = None
         done = moved[v].any(axis=1)
+        refused = v[~done]
+        refusals[refused] += 1
+        wait[refused] = 2 ** (np.minimum(refusals[refused], SNAP_BACKOFF) - 1)  # counted down first
         v, pt, dist = v[done], pt[done], dist[done]
         if len(v) == 0:
             break
@@ -966,9 +1005,11 @@ def _snap_star(state: FoilState, work: _Work, params: FoilParams, disp: np.ndarr
         work.claimed[pt] = True
         out[v] = dist
         work.mobility_dirty = True
-        # the others near a point just claimed may find another one in the next round
+        # the others near a point just claimed may find another one in the next round (the
+        # refused wait for the next iteration)
         cand = cand[try_]
         cand = cand[~state.fixed[cand]]
+        cand = cand[~np.isin(cand, refused)]
         limit = guard.step_limit(work.vf_ptr, work.vf)
     return out
 

@@ -282,3 +282,34 @@ def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch, bench_
     one = strict.sum(axis=1) == 1
     assert one.mean() > 0.95
     assert (np.argmax(strict[one], axis=1) == pf[one]).all()
+
+
+def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
+    """Snapping under the star guard: a vertex whose snap the guard refused does not try again in
+    the same iteration, and after k refusals in a row it skips 2^(k-1) - 1 iterations (at most
+    2^SNAP_BACKOFF - 1). Most snaps are refused (the foil would uncover the points next to the
+    target), and retrying them all every round had made snapping most of an iteration's checks."""
+    tries = []  # (iteration, vertices tried, vertices refused)
+    move = simulate._star_move
+
+    def recording(state, work, d, halve, start=None):
+        tried = np.flatnonzero(d.any(axis=1))  # before the move: it zeroes the refused in place
+        out = move(state, work, d, halve, start)
+        if not halve:
+            tries.append((state.iteration, tried, tried[~out[tried].any(axis=1)]))
+        return out
+
+    monkeypatch.setattr(simulate, "_star_move", recording)
+    res = wrap(bench_clouds.star(1500, 1), FoilParams(subdivision_level=2, deformation_max_iterations=60))
+    assert res.state.fixed.sum() > 0 and len(tries) > 60
+    refusals, next_try, checked = {}, {}, 0
+    for iteration, tried, refused in tries:
+        for v in tried.tolist():
+            assert next_try.get(v, -1) <= iteration, (v, iteration)
+            checked += v in refusals
+        for v in refused.tolist():
+            refusals[v] = refusals.get(v, 0) + 1
+            next_try[v] = iteration + 2 ** (min(refusals[v], simulate.SNAP_BACKOFF) - 1)
+        for v in np.setdiff1d(tried, refused).tolist():
+            refusals.pop(v, None)  # snapped: fixed from now on
+    assert checked > 100  # vertices refused before did come back
