@@ -73,6 +73,9 @@ MOTION = {
     "snap_wait": np.int64,
 }
 MOTION_PREFIX = "motion_"
+# The arrays of MOTION held in _Work under their own names (the solve's guess is the stepper's,
+# local_age a number)
+MOTION_IN_WORK = tuple(name for name in MOTION if name not in ("solver_guess", "local_age"))
 
 
 @dataclass
@@ -135,9 +138,9 @@ class FoilState:
             test_vertices=g.get("test_vertices", np.zeros(0)).astype(np.int64),
             warnings=[str(w) for w in g.get("warnings", [])],
             motion={
-                k[len(MOTION_PREFIX) :]: g[k].astype(MOTION[k[len(MOTION_PREFIX) :]])
-                for k in g
-                if k.startswith(MOTION_PREFIX) and k[len(MOTION_PREFIX) :] in MOTION
+                name: g[MOTION_PREFIX + name].astype(dtype)
+                for name, dtype in MOTION.items()
+                if MOTION_PREFIX + name in g
             },
         )
 
@@ -400,32 +403,19 @@ def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
 def _resume_motion(state: FoilState, work: _Work) -> None:
     """Take up the run's motion where it was kept (a state loaded, or new work for a new call);
     arrays that no longer fit the foil are dropped by their users, as after a refinement."""
-    motion = state.motion
-    work.last_move = motion.get("last_move")
-    work.damping = motion.get("damping")
-    work.accepted = motion.get("accepted")
-    work.started = motion.get("started")
-    work.stepper.last = motion.get("solver_guess")
-    work.local_centres = motion.get("local_centres")
-    work.local_age = int(motion.get("local_age", 0))
-    work.snap_refusals = motion.get("snap_refusals")
-    work.snap_wait = motion.get("snap_wait")
+    for name in MOTION_IN_WORK:
+        setattr(work, name, state.motion.get(name))
+    work.stepper.last = state.motion.get("solver_guess")
+    work.local_age = int(state.motion.get("local_age", 0))
 
 
 def _keep_motion(state: FoilState, work: _Work) -> None:
     """Point state.motion at the work's motion after an iteration (no copies: the iterations
     after it replace these arrays rather than change them)."""
-    kept = {
-        "last_move": work.last_move,
-        "damping": work.damping,
-        "accepted": work.accepted,
-        "started": work.started,
-        "solver_guess": work.stepper.last,
-        "local_centres": work.local_centres,
-        "local_age": np.int64(work.local_age) if work.local_centres is not None else None,
-        "snap_refusals": work.snap_refusals,
-        "snap_wait": work.snap_wait,
-    }
+    kept = {name: getattr(work, name) for name in MOTION_IN_WORK}
+    kept["solver_guess"] = work.stepper.last
+    if work.local_centres is not None:
+        kept["local_age"] = np.int64(work.local_age)
     state.motion = {name: value for name, value in kept.items() if value is not None}
 
 

@@ -92,16 +92,21 @@ def test_no_snapping_keeps_only_hull_vertices_fixed():
     assert res.history["n_fixed"][-1] == res.history["n_fixed"][0]
 
 
+def _saved_and_loaded(state):
+    """The state written to an .npz file and read back."""
+    buf = io.BytesIO()
+    np.savez(buf, **state.to_dict())
+    buf.seek(0)
+    with np.load(buf) as z:
+        return FoilState.from_dict(dict(z))
+
+
 def test_resume_from_saved_state():
     pts = _blob(3)
     p = FoilParams(**FAST)
     st = start(pts, p)
     step(st, pts, p, n=5)
-    buf = io.BytesIO()
-    np.savez(buf, **st.to_dict())
-    buf.seek(0)
-    with np.load(buf) as z:
-        st2 = FoilState.from_dict(dict(z))
+    st2 = _saved_and_loaded(st)
     assert st2.iteration == 5 and np.array_equal(st2.vertices, st.vertices)
     hist = []
     step(st2, pts, p, n=7, history=hist)
@@ -131,11 +136,7 @@ def test_a_resumed_run_takes_the_uninterrupted_steps(bench_clouds, settings):
     part = start(pts, p)
     step(part, pts, p, n=11)
     assert part.motion  # something to keep
-    buf = io.BytesIO()
-    np.savez(buf, **part.to_dict())
-    buf.seek(0)
-    with np.load(buf) as z:
-        resumed = FoilState.from_dict(dict(z))
+    resumed = _saved_and_loaded(part)
     step(resumed, pts.copy(), p, n=12)
     assert resumed.iteration == whole.iteration == 23
     assert len(whole.vertices) > len(part.vertices)  # refined after the split
