@@ -2,12 +2,14 @@
 """FFMG Focal Body: mirrors, ray tracing, focal-body clouds and the flexible foil.
 
 This module only registers and unregisters; the science lives in ``ffmg_addon``,
-the Blender glue in ``operators`` and ``panels``.
+the Blender glue in ``settings``
+(beneath both), ``blender_io``, ``operators`` and ``panels``.
 """
 
-from . import operators, panels
+from . import operators, panels, settings
 
-_modules = (panels, operators)
+# The settings first: panels draw them, operators read them.
+_modules = (settings, panels, operators)
 
 
 def register():

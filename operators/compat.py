@@ -2,6 +2,7 @@
 
 * Actions: 4.4 introduced slotted actions (layers → strips → channel bags) and 5.0 removed the
   legacy ``Action.fcurves``; ``ensure_fcurve`` and ``find_fcurve`` work on both.
+* Video Sequencer: 4.4 renamed ``sequences`` to ``strips``; 5.0 removed the old name.
 * Video output: 5.0 wants ``image_settings.media_type = 'VIDEO'`` before ``file_format = 'FFMPEG'``.
 * Materials: 4.2 renamed ``blend_method`` (EEVEE Legacy) to ``surface_render_method``.
 * Materials: 5.0 always uses nodes and deprecates ``Material.use_nodes``.
@@ -130,3 +131,11 @@ def set_status_text(context, text: str | None) -> None:
     workspace = getattr(context, "workspace", None)
     if workspace is not None and hasattr(workspace, "status_text_set"):
         workspace.status_text_set(text)
+
+
+def new_image_strip(editor, name: str, filepath: str, channel: int = 1, frame_start: int = 1):
+    """An image strip in the Video Sequencer (``strips`` from 4.4, ``sequences`` before; 5.0 drops the latter)."""
+    strips = getattr(editor, "strips", None)
+    if strips is None:
+        strips = editor.sequences
+    return strips.new_image(name=name, filepath=filepath, channel=channel, frame_start=frame_start)

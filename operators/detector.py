@@ -15,17 +15,20 @@ import numpy as np
 from bpy.props import IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
-from ..ffmg_addon.optics.detector import optimize_focus, save_through_focus_csv, spot, through_focus
+from ..blender_io import link_new_object, make_active, mesh_from_arrays, point_cloud_mesh
+from ..ffmg_addon.optics.detector import (
+    optimize_focus,
+    paraxial_focus,
+    save_through_focus_csv,
+    spot,
+    through_focus,
+)
 from ..ffmg_addon.optics.errors import OpticsError
-from ..ffmg_addon.optics.mesh_trace import MeshTracer
-from ..ffmg_addon.optics.trace import reflect, transform_directions, transform_points
-from ..panels.settings import ray_params
+from ..ffmg_addon.optics.trace import transform_directions
+from ..settings import extra_sources, ray_params
 from . import props
-from .mesh_io import mesh_from_arrays
-from .mirror import mirror_surface_of
 from .props import ObjectModeOperator
-from .rays import MirrorGeometry, is_exact_mirror, link_new_object, make_active, point_cloud_mesh, trace_object
-from .sources import extra_sources
+from .rays import mirror_of, trace_object
 
 DETECTOR_KEY = "ffmg_detector_of"
 SPOT_KEY = "ffmg_spot_of"
@@ -39,46 +42,6 @@ def _axis_frame(obj):
     out[:3, :3] = r
     out[:3, 3] = m[:3, 3]
     return out
-
-
-def paraxial_focus(context, mirror):
-    """(world focus point, world unit axis, plane size) of a mirror object."""
-    m = np.array(mirror.matrix_world, dtype=float)
-    axis = transform_directions(m, np.array([[0.0, 0.0, 1.0]]))[0]
-    if is_exact_mirror(mirror):
-        s = mirror_surface_of(mirror)
-        focus = transform_points(m, np.array([[0.0, 0.0, s.paraxial_focus]]))[0]
-        scale = float(np.cbrt(abs(np.linalg.det(m[:3, :3]))))
-        return focus, axis, 0.5 * s.aperture * scale
-    # Any other mesh: trace a ring of near-axis rays and see where they cross the axis.
-    geo = MirrorGeometry(mirror, context.evaluated_depsgraph_get())
-    if len(geo.faces) == 0:
-        raise OpticsError(f"'{mirror.name}' has no faces: it cannot focus light")
-    lo, hi = geo.local_vertices.min(axis=0), geo.local_vertices.max(axis=0)
-    c = (lo + hi) / 2
-    half = 0.5 * float(max(hi[0] - lo[0], hi[1] - lo[1]))
-    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
-    h = 0.02 * half
-    o_loc = np.stack([c[0] + h * np.cos(ang), c[1] + h * np.sin(ang), np.full(16, hi[2] + half)], axis=1)
-    o = transform_points(m, o_loc)
-    d = transform_directions(m, np.tile([0.0, 0.0, -1.0], (16, 1)))
-    tracer = MeshTracer(geo.vertices, geo.faces, geo.normals)
-    t, face, hit = tracer.intersect(o, d)
-    ok = face >= 0
-    if ok.sum() < 3:
-        raise OpticsError(f"Rays along '{mirror.name}''s axis (local −Z) do not hit it: it has no focus to find")
-    r = reflect(d[ok], tracer.normals_at(face[ok], hit[ok]))
-    p0 = transform_points(m, np.array([[c[0], c[1], 0.0]]))[0]
-    # Closest approach of each reflected ray to the axis line p0 + s·axis.
-    w0 = hit[ok] - p0
-    b = r @ axis
-    denom = 1 - b**2
-    s_axis = (w0 @ axis - b * np.einsum("ij,ij->i", r, w0)) / np.maximum(denom, 1e-300)
-    good = denom > 1e-12
-    if not good.any():
-        raise OpticsError(f"'{mirror.name}' sends light straight back along its axis: it has no focus")
-    focus = p0 + float(np.median(s_axis[good])) * axis
-    return focus, axis, half * float(np.linalg.norm(m[:3, 0]))
 
 
 def _mirror_of(detector):
@@ -146,7 +109,8 @@ class FFMG_OT_add_detector(ObjectModeOperator, bpy.types.Operator):
                 raise OpticsError(f"'{mirror.name}' is not a mesh, so it is not a mirror")
             if mirror.get(DETECTOR_KEY) is not None:
                 raise OpticsError(f"'{mirror.name}' is a detector: select its mirror instead")
-            focus, axis, size = paraxial_focus(context, mirror)
+            surface_or_mesh, matrix, _ = mirror_of(context, mirror, use_bvh=False)
+            focus, axis, size = paraxial_focus(surface_or_mesh, matrix)
         except OpticsError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
@@ -174,7 +138,8 @@ class _DetectorOperator(ObjectModeOperator):
         """(detector, its mirror, the mirror's world-space ray records, plane point, plane normal)."""
         det = context.active_object
         mirror = _mirror_of(det)
-        records, _, _ = trace_object(context, mirror, ray_params(context.scene), extra_sources(context.scene))
+        params = ray_params(context.scene)
+        records, _ = trace_object(context, mirror, params, extra_sources(context.scene), records_only=True)
         point, normal = _plane(det)
         return det, mirror, records, point, normal
 

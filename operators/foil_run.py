@@ -18,15 +18,14 @@ import bpy
 import numpy as np
 from bpy.props import IntProperty, StringProperty
 
+from ..blender_io import foil_material, mesh_from_arrays, world_vertices
 from ..ffmg_addon.foil import FoilError, initial_stats, start, step
 from ..ffmg_addon.geometry import enclosed, self_intersections
-from ..panels.settings import foil_params
+from ..ffmg_addon.history import stitch_history, stitch_tests
+from ..settings import foil_params
 from . import compat, frames
-from .mesh_io import mesh_from_arrays, world_vertices
 from .store import CLOUD_KEY, HISTORY_FIELDS, TEST_FIELDS, FoilRecord, empty_births, empty_tests, is_foil
 
-MATERIAL_NAME = "FFMG Foil"
-FOIL_COLOR = (0.15, 0.45, 0.9, 0.35)
 # A modal tick computes iterations for about this long before returning to Blender.
 TICK_SECONDS = 0.1
 PREVIEW_NAME = "FFMG Foil (running)"
@@ -45,20 +44,6 @@ def parse_indices(text: str, count: int) -> np.ndarray | None:
     if len(bad):
         raise ValueError(f"Test vertex {int(bad[0])} does not exist: the foil has {count} vertices")
     return np.unique(idx)
-
-
-def foil_material():
-    mat = bpy.data.materials.get(MATERIAL_NAME)
-    if mat is None:
-        mat = bpy.data.materials.new(MATERIAL_NAME)
-        mat.diffuse_color = FOIL_COLOR
-        compat.use_nodes(mat)
-        bsdf = mat.node_tree.nodes.get("Principled BSDF")
-        if bsdf is not None:
-            bsdf.inputs["Base Color"].default_value = (*FOIL_COLOR[:3], 1.0)
-            bsdf.inputs["Alpha"].default_value = FOIL_COLOR[3]
-        compat.make_transparent(mat)
-    return mat
 
 
 class FoilRun:
@@ -167,21 +152,12 @@ class FoilRun:
 
     # -- writing
     def _history(self) -> dict:
-        new = {name: np.array([s.get(name, np.nan) for s in self.stats], dtype=np.float64) for name in HISTORY_FIELDS}
-        if self.record is None:
-            return new
-        missing = np.full(self.first + 1, np.nan)  # a field an older version did not record
-        return {k: np.concatenate([np.asarray(self.record.history.get(k, missing)), new[k]]) for k in HISTORY_FIELDS}
+        old = self.record.history if self.record is not None else None
+        return stitch_history(self.stats, HISTORY_FIELDS, old, self.first)
 
     def _tests(self) -> dict:
         old = self.record.tests if self.record is not None else empty_tests()
-        parts = {k: [np.asarray(old[k]).reshape(-1, 3) if k in TEST_FIELDS else np.asarray(old[k])] for k in old}
-        for k, verts, stats in self.test_rows:
-            parts["iteration"].append(np.full(len(verts), k))
-            parts["vertex"].append(verts)
-            for name in TEST_FIELDS:
-                parts[name].append(np.asarray(stats.get(f"test_{name}", np.zeros((len(verts), 3)))).reshape(-1, 3))
-        return {k: np.concatenate(v) for k, v in parts.items()}
+        return stitch_tests(self.test_rows, TEST_FIELDS, old)
 
     def finish(self, context, foil_obj=None):
         """Write the foil: a new object for a new run, or frames appended to ``foil_obj``."""

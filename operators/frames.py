@@ -100,7 +100,7 @@ def expand(positions, parents, born, n_final: int) -> np.ndarray:
 
 def rebuild(obj, faces, positions, frame_start: int) -> None:
     """Replace the foil's mesh by one on ``faces`` keyed with ``positions`` (all iterations, final topology)."""
-    from .mesh_io import mesh_from_arrays
+    from ..blender_io import mesh_from_arrays
 
     old = obj.data
     keys = old.shape_keys

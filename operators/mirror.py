@@ -6,9 +6,9 @@ import bpy
 import numpy as np
 from bpy_extras.object_utils import AddObjectHelper, object_data_add
 
+from ..blender_io import mesh_from_arrays, set_smooth
 from ..ffmg_addon.mirrors import SHAPES, MirrorError, MirrorSurface, mirror_mesh
 from . import props
-from .mesh_io import mesh_from_arrays, set_smooth
 from .props import SurfaceMixin
 
 MIRROR_KEY = "ffmg_mirror"

@@ -12,25 +12,22 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import time
 
 import bpy
 import numpy as np
 from bpy.props import EnumProperty, StringProperty
 
+from ..blender_io import MirrorGeometry, link_new_object, make_active, mesh_from_arrays, point_cloud_mesh, vertices_of
 from ..ffmg_addon.mirrors import MirrorError
 from ..ffmg_addon.optics.analytic import validation_summary
-from ..ffmg_addon.optics.cast import cast_records, check_params, local_frame, trace_mesh_world, trace_surface_world
+from ..ffmg_addon.optics.cast import MeshMirror, cast, trace_mirror
 from ..ffmg_addon.optics.errors import OpticsError
-from ..ffmg_addon.optics.mesh_trace import MeshTracer, interpolated_normals
-from ..ffmg_addon.optics.rebounce import MirrorBound
+from ..ffmg_addon.optics.mesh_trace import interpolated_normals
 from ..ffmg_addon.optics.records import save_csv, save_npz
 from ..ffmg_addon.optics.trace import similarity_scale, transform_points
-from ..panels.settings import ray_params
+from ..settings import extra_sources, ray_params
 from .grid_image import GRID_OUTPUTS, density_atlas, new_grid_image
-from .mesh_io import mesh_from_arrays, vertices_of
 from .mirror import MIRROR_KEY, mirror_surface_of
-from .sources import extra_sources
 
 FOCAL_BODY_KEY = "ffmg_focal_body_of"
 RAYS_KEY = "ffmg_rays_of"
@@ -39,52 +36,10 @@ RAYS_KEY = "ffmg_rays_of"
 # -- reading the mirror ---------------------------------------------------------------
 
 
-class MirrorGeometry:
-    """World-space triangles of an evaluated mesh, unwelded: 3 vertices and 3 corner normals per triangle."""
-
-    def __init__(self, obj, depsgraph):
-        obj_eval = obj.evaluated_get(depsgraph)
-        mesh = obj_eval.to_mesh()
-        try:
-            self.matrix = np.array(obj_eval.matrix_world, dtype=float)
-            co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-            mesh.vertices.foreach_get("co", co)
-            local = co.reshape(-1, 3).astype(float)
-            mesh.calc_loop_triangles()
-            nt = len(mesh.loop_triangles)
-            tri_v = np.empty(nt * 3, dtype=np.int32)
-            tri_l = np.empty(nt * 3, dtype=np.int32)
-            poly = np.empty(nt, dtype=np.int32)
-            mesh.loop_triangles.foreach_get("vertices", tri_v)
-            mesh.loop_triangles.foreach_get("loops", tri_l)
-            mesh.loop_triangles.foreach_get("polygon_index", poly)
-            corner = getattr(mesh, "corner_normals", None)
-            if corner is not None and len(corner) == len(mesh.loops):
-                cn = np.empty(len(mesh.loops) * 3, dtype=np.float32)
-                corner.foreach_get("vector", cn)
-                normals = cn.reshape(-1, 3)[tri_l].astype(float)
-            else:  # Blender before 4.1
-                vn = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-                mesh.vertices.foreach_get("normal", vn)
-                normals = vn.reshape(-1, 3)[tri_v].astype(float)
-            self.segment = np.zeros(nt, dtype=np.int64)
-            attr = mesh.attributes.get("segment")
-            if attr is not None and attr.domain == "FACE" and attr.data_type == "INT":
-                seg = np.empty(len(mesh.polygons), dtype=np.int32)
-                attr.data.foreach_get("value", seg)
-                self.segment = seg[poly].astype(np.int64)
-        finally:
-            obj_eval.to_mesh_clear()
-        self.local_vertices = local
-        m3 = self.matrix[:3, :3]
-        self.vertices = transform_points(self.matrix, local[tri_v])  # 3F × 3, world
-        nw = normals @ np.linalg.inv(m3)  # normals map by the inverse transpose
-        self.normals = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-300)
-        self.faces = np.arange(3 * nt, dtype=np.int64).reshape(-1, 3)
-
-
 class BVHIntersector:
     """trace.trace() intersector on Blender's BVHTree; hits refined in double on the hit triangle."""
+
+    name = "mesh (BVHTree)"
 
     def __init__(self, geometry: MirrorGeometry):
         from mathutils.bvhtree import BVHTree
@@ -147,58 +102,37 @@ def is_exact_mirror(obj) -> bool:
     return bool(np.all(on & surface.inside_aperture(v[:, 0] * (1 - 1e-6), v[:, 1] * (1 - 1e-6))))
 
 
-def trace_object(context, obj, params, extra_sources=()):
-    """World-space RayRecords of a mirror object, the exact surface or None, and the path used."""
+def mirror_of(context, obj, use_bvh: bool = True):
+    """(the core's mirror, its matrix, an intersector or None) for the object: its exact surface
+    when it can be traced on it, else its evaluated world-space triangles (BVHTree or numpy)."""
     if obj is None:
         raise OpticsError("No active object: select the mirror to trace")
     if obj.type != "MESH":
         raise OpticsError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: only meshes can be mirrors")
-    check_params(params, extra_sources)
+    matrix = np.array(obj.matrix_world)
     if is_exact_mirror(obj):
-        surface = mirror_surface_of(obj)
-        try:
-            surface.validate()
-        except MirrorError as err:
-            raise OpticsError(f"'{obj.name}' stores an impossible mirror: {err}") from err
-        return trace_surface_world(surface, np.array(obj.matrix_world), params, extra_sources), surface, "analytic"
+        return mirror_surface_of(obj), matrix, None
     geo = MirrorGeometry(obj, context.evaluated_depsgraph_get())
-    if len(geo.faces) == 0:
-        raise OpticsError(f"'{obj.name}' has no faces: there is nothing for the light to hit")
-    local_frame(geo.matrix)  # refuses a singular transform
-    if params.mesh_tracer == "NUMPY":
-        tracer = MeshTracer(geo.vertices, geo.faces, geo.normals, geo.segment, max_memory_mb=params.max_memory_mb)
-        intersector, path = tracer.intersector(), "mesh (numpy)"
-    else:
-        intersector, path = BVHIntersector(geo), "mesh (BVHTree)"
-    # Reflected rays that provably cannot meet the mirror again are not traced again.
-    bound = MirrorBound.build(geo.vertices, geo.faces)
-    records = trace_mesh_world(intersector, geo.local_vertices, geo.matrix, params, extra_sources, bound)
-    return records, None, path
+    mesh = MeshMirror(
+        geo.vertices, geo.faces, geo.normals, geo.segment, geo.local_vertices, geo.matrix, f"'{obj.name}'"
+    )
+    mesh.check()
+    return mesh, matrix, BVHIntersector(geo) if use_bvh else None
+
+
+def trace_object(context, obj, params, extra_sources=(), box=None, records_only=False):
+    """The cast of a mirror object (CastResult), or with ``records_only`` its (RayRecords, path).
+    Raises OpticsError with a message for the user."""
+    mirror, matrix, intersector = mirror_of(context, obj, params.mesh_tracer != "NUMPY")
+    try:
+        if records_only:
+            return trace_mirror(mirror, params, extra_sources, intersector, matrix)
+        return cast(mirror, params, extra_sources, box, intersector, matrix)
+    except MirrorError as err:
+        raise OpticsError(f"'{obj.name}' stores an impossible mirror: {err}") from err
 
 
 # -- writing Blender data ---------------------------------------------------------------
-
-
-def link_new_object(context, name, mesh):
-    obj = bpy.data.objects.new(name, mesh)
-    context.collection.objects.link(obj)
-    return obj
-
-
-def make_active(context, obj):
-    for other in context.selected_objects:
-        other.select_set(False)
-    obj.select_set(True)
-    context.view_layer.objects.active = obj
-
-
-def point_cloud_mesh(name, points, int_attributes=None):
-    """A vertices-only mesh with INT point attributes."""
-    mesh = mesh_from_arrays(name, points)
-    for key, values in (int_attributes or {}).items():
-        attr = mesh.attributes.new(key, "INT", "POINT")
-        attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.int32))
-    return mesh
 
 
 def ray_lines(records, count, reach):
@@ -295,10 +229,9 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         obj = context.active_object
         params = ray_params(scene)
         try:
-            box = self._box(context)
-            t0 = time.perf_counter()
-            records, surface, path = trace_object(context, obj, params, extra_sources(scene))
-            result = cast_records(records, params, box, path, t0)
+            result = trace_object(context, obj, params, extra_sources(scene), self._box(context))
+            records, path = result.records, result.path
+            surface = mirror_surface_of(obj) if path == "analytic" else None
             summary = validation_summary(records, surface, np.array(obj.matrix_world)) if surface else None
             atlas = density_atlas(result.density.counts, params.max_memory_mb) if self._keep_image(scene) else None
             self._export(records, summary)

@@ -12,11 +12,11 @@ import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 from bpy_extras.object_utils import AddObjectHelper, object_data_add
 
+from ..blender_io import mesh_from_arrays, set_smooth
 from ..ffmg_addon.mirrors import SHAPES, MirrorError
 from ..ffmg_addon.optics.errors import OpticsError
 from ..ffmg_addon.optics.segments import LAYOUTS, mirror_array, segmented_mirror
 from . import props
-from .mesh_io import mesh_from_arrays, set_smooth
 from .props import SurfaceMixin
 
 SEGMENT_LAYOUTS = LAYOUTS + (("ARRAY", "Array", "A grid of small mirrors aimed at a common focus"),)

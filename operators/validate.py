@@ -11,8 +11,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..blender_io import triangles_of, world_vertices
 from ..ffmg_addon.geometry import mean_gaussian_curvature, validate_surface
-from .mesh_io import triangles_of, world_vertices
 from .store import CLOUD_KEY, FoilRecord
 
 CURVATURE_ATTRIBUTE = "ffmg_curvature"

@@ -1,9 +1,9 @@
-"""Sidebar UI (the FFMG tab) and the scene settings it draws."""
+"""Sidebar UI (the FFMG tab). The scene settings it draws live beneath it, in ``settings``."""
 
-from . import foil, mirror, presets, rays, rays_details, render, settings
+from . import foil, mirror, presets, rays, rays_details, render
 
-# Settings first: panels draw scene.ffmg; presets before the Foil panel that uses its menu.
-_modules = (settings, presets, mirror, rays, rays_details, foil, render)
+# Presets before the Foil panel that uses its menu.
+_modules = (presets, mirror, rays, rays_details, foil, render)
 
 
 def register():

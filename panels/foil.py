@@ -55,8 +55,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
         row.enabled = is_foil
         for n in (1, 10, 50):  # step_foil: advance the active foil with the current settings
             props = draw_operator(row, "ffmg.step_foil", text=f"Step +{n}", icon="FRAME_NEXT" if n == 1 else "NONE")
-            if props is not None:
-                props.iterations = n
+            props.iterations = n
         sub = col.column(align=True)
         sub.enabled = is_foil
         draw_operator(sub, "ffmg.validate_foil", icon="CHECKMARK")
@@ -75,7 +74,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
             if "ffmg_self_intersections" in obj:
                 col.label(text=f"Self-intersections: {obj['ffmg_self_intersections']}")
             if "ffmg_concave_fraction" in obj:
-                col.label(text=f"Concave: {100 * obj['ffmg_concave_fraction']:.1f}% (colour: ffmg_curvature)")
+                col.label(text=f"Concave: {100 * obj['ffmg_concave_fraction']:.1f}% (in colour)")
             if frame is not None:
                 col.label(text=f"Validated at frame {frame}")
 

@@ -4,7 +4,20 @@ from __future__ import annotations
 
 import bpy
 
-from .common import FFMGPanel, draw_operator
+from .common import FFMGPanel, draw_operator, draw_pairs
+
+
+def mirror_rows(surface) -> list[tuple[str, str]]:
+    """(name, value) rows describing a stored mirror surface (``obj["ffmg_mirror"]``)."""
+    R = float(surface.get("radius_of_curvature", 0.0))
+    rows = [
+        ("Radius R", f"{R:.4g}"),
+        ("Aperture D", f"{float(surface.get('aperture', 0.0)):.4g}"),
+        ("Paraxial focus", f"{R / 2:.4g}"),
+    ]
+    if surface.get("shape") == "CONIC":
+        rows.append(("Conic constant", f"{float(surface.get('conic_constant', 0.0)):.4g}"))
+    return rows
 
 
 class FFMG_PT_mirror(FFMGPanel, bpy.types.Panel):
@@ -21,25 +34,13 @@ class FFMG_PT_mirror(FFMGPanel, bpy.types.Panel):
             ("CONIC", "Conic"),
             ("CYLINDRICAL", "Cylindrical"),
         ):
-            op = draw_operator(col, "ffmg.add_mirror", text=f"Add {label} Mirror", icon="MESH_UVSPHERE")
-            if op is not None:
-                op.shape = shape
+            draw_operator(col, "ffmg.add_mirror", text=f"Add {label} Mirror", icon="MESH_UVSPHERE").shape = shape
         obj = context.active_object
         surface = obj.get("ffmg_mirror") if obj is not None else None
         if surface is not None:
             box = layout.box()
-            box.label(text=f"{obj.name}: {surface.get('shape', '?').title()}", icon="MOD_MIRROR")
-            R = surface.get("radius_of_curvature", 0.0)
-            grid = box.grid_flow(columns=2, align=True)
-            grid.label(text="Radius of curvature")
-            grid.label(text=f"{R:.4g}")
-            grid.label(text="Aperture")
-            grid.label(text=f"{surface.get('aperture', 0.0):.4g}")
-            grid.label(text="Paraxial focus")
-            grid.label(text=f"{R / 2:.4g}")
-            if surface.get("shape") == "CONIC":
-                grid.label(text="Conic constant")
-                grid.label(text=f"{surface.get('conic_constant', 0.0):.4g}")
+            box.label(text=f"{obj.name}: {str(surface.get('shape', '?')).title()}", icon="MOD_MIRROR")
+            draw_pairs(box, mirror_rows(surface))
 
 
 _classes = (FFMG_PT_mirror,)

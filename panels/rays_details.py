@@ -7,7 +7,7 @@ import json
 
 import bpy
 
-from .common import RaysSubPanel, draw_operator, draw_props, split_layout
+from .common import RaysSubPanel, draw_operator, draw_pairs, draw_props, split_layout
 
 RAY_SETTINGS = ("sampling", "seed", "max_bounces", "mesh_tracer", "draw_ray_count")
 GRID_SETTINGS = (
@@ -68,67 +68,84 @@ def _fmt(v, digits=6):
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
+VALIDATION_ROWS = (  # (name in the panel, key of the validation summary)
+    ("Axial error, max", "max_axial_crossing_error"),
+    ("Marginal, traced", "marginal_axial_crossing_traced"),
+    ("Marginal, exact", "marginal_axial_crossing_analytic"),
+    ("Long. aberration", "marginal_longitudinal_aberration_analytic"),
+    ("Caustic error", "caustic_median_error"),
+    ("Best focus, traced", "best_focus_traced"),
+    ("Best focus, exact", "best_focus_analytic"),
+    ("Best RMS, traced", "best_focus_rms_traced"),
+    ("Best RMS, exact", "best_focus_rms_analytic"),
+)
+
+
+def results_object(obj):
+    """The object whose ray results to show for the active one: itself when it has them, else the
+    cloud a foil wraps, else the focal body cast from it (a mirror's newest), else None."""
+    if obj is None:
+        return None
+    if "ffmg_rays" in obj or "ffmg_rms_radius" in obj or "ffmg_validation" in obj:
+        return obj
+    cloud = obj.get("ffmg_cloud")
+    if isinstance(cloud, bpy.types.Object) and "ffmg_rays" in cloud:
+        return cloud
+    return None
+
+
+def ray_rows(obj) -> list[tuple[str, str]]:
+    shape = "×".join(str(int(x)) for x in obj.get("ffmg_grid_shape", ()))
+    return [
+        ("Rays", f"{obj['ffmg_rays']:,}"),
+        ("Traced", str(obj.get("ffmg_trace_path", ""))),
+        ("Hit", f"{100 * obj['ffmg_hit_fraction']:.2f}%"),
+        ("Grid", shape),
+        ("Cell", _fmt(float(obj.get("ffmg_cell_size", 0.0)), 4)),
+        ("Focal body", f"{int(obj.get('ffmg_cells_in_body', 0)):,} cells"),
+        ("Floor", f"{int(obj.get('ffmg_density_floor', 0)):,} rays"),
+        ("Densest cell", f"{int(obj.get('ffmg_max_density', 0)):,} rays"),
+        ("Trace, grid", f"{obj.get('ffmg_trace_seconds', 0):.2f} s, {obj.get('ffmg_grid_seconds', 0):.2f} s"),
+    ]
+
+
+def spot_rows(obj) -> list[tuple[str, str]]:
+    rows = [("RMS radius", _fmt(obj["ffmg_rms_radius"], 5))]
+    if "ffmg_max_radius" in obj:
+        rows.append(("Geometric radius", _fmt(obj["ffmg_max_radius"], 5)))
+    c = obj.get("ffmg_spot_centroid")
+    if c is not None:
+        rows += [(f"Centroid {axis}", _fmt(float(x), 5)) for axis, x in zip("xyz", c)]
+    return rows
+
+
 class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
     bl_label = "Last Run"
     bl_idname = "FFMG_PT_rays_results"
 
     def draw(self, context):
         layout = self.layout
-        obj = context.active_object
+        obj = results_object(context.active_object)
         if obj is None:
-            layout.label(text="Select a mirror, its focal body or a detector")
+            layout.label(text="No results yet:")
+            layout.label(text="Cast Rays with a mirror active")
             return
-        col = layout.column(align=True)
-        shown = False
+        if obj is not context.active_object:
+            layout.label(text=f"Of {obj.name}", icon="POINTCLOUD_DATA")
         if "ffmg_rays" in obj:
-            shown = True
-            col.label(text=f"Rays traced: {obj['ffmg_rays']:,} ({obj.get('ffmg_trace_path', '')})")
-            col.label(text=f"Hit fraction: {100 * obj['ffmg_hit_fraction']:.2f}%")
-            shape = "×".join(str(int(x)) for x in obj.get("ffmg_grid_shape", ()))
-            col.label(text=f"Grid: {shape}, cell {_fmt(obj.get('ffmg_cell_size', 0.0), 4)}")
-            col.label(
-                text=f"Focal body: {obj.get('ffmg_cells_in_body', 0):,} cells ≥ {obj.get('ffmg_density_floor')}"
-                f" rays (max {obj.get('ffmg_max_density')})"
-            )
-            col.label(
-                text=f"Time: trace {obj.get('ffmg_trace_seconds', 0):.2f} s, "
-                f"grid {obj.get('ffmg_grid_seconds', 0):.2f} s"
-            )
+            draw_pairs(layout, ray_rows(obj))
         image = obj.get("ffmg_grid_image")
         if image is not None:
-            shown = True
-            col.label(text=f"Grid image: {image.name} ({image.size[0]}×{image.size[1]})", icon="IMAGE_DATA")
+            layout.label(text=f"Image: {image.size[0]}×{image.size[1]}", icon="IMAGE_DATA")
         if "ffmg_validation" in obj:
-            shown = True
             v = json.loads(obj["ffmg_validation"])
             box = layout.box()
-            box.label(text="Traced vs analytical", icon="CHECKMARK")
-            rows = (
-                ("Axial crossing, max error", v.get("max_axial_crossing_error")),
-                ("Marginal crossing, traced", v.get("marginal_axial_crossing_traced")),
-                ("Marginal crossing, exact", v.get("marginal_axial_crossing_analytic")),
-                ("Longitudinal aberration", v.get("marginal_longitudinal_aberration_analytic")),
-                ("Caustic, median error", v.get("caustic_median_error")),
-                ("Best focus, traced", v.get("best_focus_traced")),
-                ("Best focus, analytical", v.get("best_focus_analytic")),
-                ("Best RMS, traced", v.get("best_focus_rms_traced")),
-                ("Best RMS, analytical", v.get("best_focus_rms_analytic")),
-            )
-            for label, value in rows:
-                if value is not None:
-                    box.label(text=f"{label}: {_fmt(value)}")
+            box.label(text="Traced vs exact", icon="CHECKMARK")
+            draw_pairs(box, [(name, _fmt(v[key], 5)) for name, key in VALIDATION_ROWS if v.get(key) is not None])
         if "ffmg_rms_radius" in obj:
-            shown = True
             box = layout.box()
             box.label(text="Spot", icon="DOT")
-            box.label(text=f"RMS radius: {_fmt(obj['ffmg_rms_radius'])}")
-            if "ffmg_max_radius" in obj:
-                box.label(text=f"Geometric radius: {_fmt(obj['ffmg_max_radius'])}")
-            c = obj.get("ffmg_spot_centroid")
-            if c is not None:
-                box.label(text="Centroid: (" + ", ".join(_fmt(float(x), 5) for x in c) + ")")
-        if not shown:
-            layout.label(text="No results yet: Cast Rays, or Analyze Spot on a detector")
+            draw_pairs(box, spot_rows(obj))
 
 
 _classes = (FFMG_UL_sources, FFMG_PT_rays_settings, FFMG_PT_rays_sources, FFMG_PT_rays_results)

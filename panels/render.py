@@ -23,11 +23,8 @@ class FFMG_PT_render(FFMGPanel, bpy.types.Panel):
         col.prop(scene.render, "resolution_x", text="Resolution X")
         col.prop(scene.render, "resolution_y", text="Y")
         row = layout.row(align=True)
-        props = draw_operator(row, "ffmg.render_video", text="Render Video", icon="RENDER_ANIMATION")
-        if props is not None:
-            props.engine = "WORKBENCH"
-            props = draw_operator(row, "ffmg.render_video", text="Cycles")
-            props.engine = "CYCLES"
+        draw_operator(row, "ffmg.render_video", text="Render Video", icon="RENDER_ANIMATION").engine = "WORKBENCH"
+        draw_operator(row, "ffmg.render_video", text="Cycles").engine = "CYCLES"
 
 
 _classes = (FFMG_PT_render,)

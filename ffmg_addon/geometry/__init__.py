@@ -19,6 +19,7 @@ from .curvature import angle_defects, corner_angles, mean_curvature_normal, mean
 from .distance import (
     FaceIndex,
     closest_points_on_mesh,
+    median_spacing,
     points_near_surface,
     surface_samples,
     surface_to_cloud_distance,
@@ -54,6 +55,7 @@ from .validate import default_surface_tol, enclosed, validate_surface
 from .winding import WindingTree, solid_angles, winding_number, winding_number_brute
 
 __all__ = [
+    "median_spacing",
     "FaceIndex",
     "FaceTree",
     "balanced_face_order",

@@ -144,3 +144,16 @@ def surface_to_cloud_distance(vertices, faces, points) -> dict:
     w = face_areas(v, f)
     area_mean = float((per_face * w).sum() / w.sum()) if w.sum() > 0 else float(per_face.mean())
     return {"mean": float(samples.mean()), "max": float(samples.max()), "area_mean": area_mean}
+
+
+def median_spacing(points) -> float:
+    """The median distance from each point to its nearest other point (0 for fewer than two
+    points; a hundredth of the bounding-box diagonal when the points all coincide pairwise)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(p) < 2:
+        return 0.0
+    d, _ = cKDTree(p).query(p, k=2)
+    spacing = float(np.median(d[:, 1]))
+    if spacing <= 0:
+        spacing = 0.01 * float(np.linalg.norm(p.max(0) - p.min(0)))
+    return spacing

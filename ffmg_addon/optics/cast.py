@@ -1,9 +1,11 @@
 """One call from a mirror to its focal body: sources → trace → records → grid → focal body.
 
-The Blender operator (and scripts) call ``cast_surface`` for an exact MirrorSurface or
-``cast_mesh`` for any triangle mesh; both take the mirror's 4×4 object-to-world matrix
-(the beam is built in the mirror's local frame, along local −Z) and return world-space
-records plus the density grid and the focal body.
+``cast(mirror, params, extra_sources, box, intersector)`` is that call: ``mirror`` is an exact
+``MirrorSurface`` (with its 4×4 object-to-world ``matrix``) or a world-space ``MeshMirror``;
+``intersector`` traces a mesh (the core's numpy tracer when None; Blender passes its BVHTree).
+The settings are checked once and the surface validated once. ``trace_mirror`` stops at the
+world-space records (what the detector needs). ``cast_surface`` and ``cast_mesh`` are the two
+cases spelled out. The beam is built in the mirror's local frame, along local −Z.
 """
 
 from __future__ import annotations
@@ -58,6 +60,72 @@ class CastResult:
     density: DensityGrid
     body: FocalBody
     stats: dict = field(default_factory=dict)
+
+    @property
+    def path(self) -> str:
+        """How the mirror was traced: 'analytic', or the intersector's name."""
+        return self.stats.get("path", "")
+
+
+@dataclass
+class MeshMirror:
+    """A mirror given as world-space triangles.
+
+    ``vertices`` (V×3) and ``faces`` (F×3) in world space, ``normals`` per vertex (V×3, world;
+    None: flat faces), ``segment`` per face (None: all 0), ``local_vertices`` (the mirror's
+    vertices in its own frame, which set the beam's footprint) and ``matrix`` (local to world)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray | None = None
+    segment: np.ndarray | None = None
+    local_vertices: np.ndarray | None = None
+    matrix: np.ndarray | None = None
+    name: str = "The mirror"
+
+    def check(self) -> None:
+        if len(self.faces) == 0:
+            raise OpticsError(f"{self.name} has no faces: there is nothing for the light to hit")
+        local_frame(self.matrix)  # refuses a singular transform
+
+    def local(self) -> np.ndarray:
+        if self.local_vertices is not None:
+            return np.asarray(self.local_vertices, dtype=float)
+        return transform_points(local_frame(self.matrix), np.asarray(self.vertices, dtype=float))
+
+
+def trace_mirror(mirror, params: RayParams | None = None, extra_sources=(), intersector=None, matrix=None):
+    """(world-space RayRecords, path) of a MirrorSurface (local frame; ``matrix`` to world) or a
+    MeshMirror (traced by ``intersector``, a trace.trace() intersector named by its ``name``
+    attribute, or by the core's numpy tracer when None)."""
+    params = params or RayParams()
+    if isinstance(mirror, MeshMirror):
+        mirror.check()
+        if intersector is None:
+            tracer = MeshTracer(
+                mirror.vertices,
+                mirror.faces,
+                mirror.normals,
+                mirror.segment,
+                max_memory_mb=params.max_memory_mb,
+            )
+            intersector, path = tracer.intersector(), "mesh (numpy)"
+        else:
+            path = getattr(intersector, "name", "mesh")
+        # Reflected rays that provably cannot meet the mirror again are not traced again.
+        bound = MirrorBound.build(np.asarray(mirror.vertices, dtype=float), np.asarray(mirror.faces))
+        records = trace_mesh_world(intersector, mirror.local(), mirror.matrix, params, extra_sources, bound)
+        return records, path
+    return trace_surface_world(mirror, matrix, params, extra_sources), "analytic"
+
+
+def cast(mirror, params: RayParams | None = None, extra_sources=(), box=None, intersector=None, matrix=None):
+    """The focal body of a mirror (see ``trace_mirror``): CastResult with the world-space records,
+    the density grid, the focal body and the stats (``path`` says how it was traced)."""
+    params = params or RayParams()
+    t0 = time.perf_counter()
+    records, path = trace_mirror(mirror, params, extra_sources, intersector, matrix)
+    return _finish(records, params, box, {"path": path}, t0)
 
 
 def check_params(params: RayParams, extra_sources=()) -> int:
@@ -190,7 +258,7 @@ def trace_mesh_world(
 
 
 # The exact surface is traced on two threads (numpy releases the GIL in its loops) for at least
-# this many rays: each half is traced alone, the results joined (bit for bit the one-thread trace).
+# this many rays: each half is traced alone, the results joined (the one-thread trace to rounding).
 THREAD_MIN_RAYS = 100_000
 
 

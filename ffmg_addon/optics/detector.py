@@ -126,3 +126,50 @@ def through_focus(records, point, normal, offsets, mask=None):
 def save_through_focus_csv(path, table) -> None:
     header = "offset,rms_radius,max_radius,centroid_x,centroid_y,centroid_z,rays"
     np.savetxt(path, np.asarray(table), delimiter=",", header=header, comments="", fmt="%.17g")
+
+
+def paraxial_focus(mirror, matrix=None):
+    """(world focus point, world unit axis, half the mirror's width) of a mirror whose axis is its
+    local +Z: a MirrorSurface (exact: its paraxial focus, mapped by ``matrix``) or a world-space
+    MeshMirror (a ring of near-axis rays along local −Z is traced, and the focus is the median
+    closest approach of the reflected rays to the axis)."""
+    from .cast import MeshMirror
+    from .mesh_trace import MeshTracer
+    from .trace import reflect, transform_directions, transform_points
+
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
+    if isinstance(mirror, MeshMirror):
+        m = np.eye(4) if mirror.matrix is None else np.asarray(mirror.matrix, dtype=float)
+    axis = transform_directions(m, np.array([[0.0, 0.0, 1.0]]))[0]
+    axis = axis / np.linalg.norm(axis)
+    if not isinstance(mirror, MeshMirror):
+        focus = transform_points(m, np.array([[0.0, 0.0, mirror.paraxial_focus]]))[0]
+        scale = float(np.cbrt(abs(np.linalg.det(m[:3, :3]))))
+        return focus, axis, 0.5 * mirror.aperture * scale
+    mirror.check()
+    local = mirror.local()
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    c = (lo + hi) / 2
+    half = 0.5 * float(max(hi[0] - lo[0], hi[1] - lo[1]))
+    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    h = 0.02 * half
+    o_loc = np.stack([c[0] + h * np.cos(ang), c[1] + h * np.sin(ang), np.full(16, hi[2] + half)], axis=1)
+    o = transform_points(m, o_loc)
+    d = transform_directions(m, np.tile([0.0, 0.0, -1.0], (16, 1)))
+    tracer = MeshTracer(mirror.vertices, mirror.faces, mirror.normals)
+    t, face, hit = tracer.intersect(o, d)
+    ok = face >= 0
+    if ok.sum() < 3:
+        raise OpticsError(f"Rays along {mirror.name}'s axis (local −Z) do not hit it: it has no focus to find")
+    r = reflect(d[ok], tracer.normals_at(face[ok], hit[ok]))
+    p0 = transform_points(m, np.array([[c[0], c[1], 0.0]]))[0]
+    # Closest approach of each reflected ray to the axis line p0 + s·axis.
+    w0 = hit[ok] - p0
+    b = r @ axis
+    denom = 1 - b**2
+    s_axis = (w0 @ axis - b * np.einsum("ij,ij->i", r, w0)) / np.maximum(denom, 1e-300)
+    good = denom > 1e-12
+    if not good.any():
+        raise OpticsError(f"{mirror.name} sends light straight back along its axis: it has no focus")
+    focus = p0 + float(np.median(s_axis[good])) * axis
+    return focus, axis, half * float(np.linalg.norm(m[:3, 0]))

@@ -376,23 +376,97 @@ def _mp4_frames(path):
     return sum(struct.unpack(">I", data[i + 12 + 8 * e : i + 16 + 8 * e])[0] for e in range(entries))
 
 
-def test_render_video_one_frame_per_iteration(extension, clean_scene, tmp_path):
+def _mp4_size(path):
+    """(width, height) from the MP4's video track header (tkhd: 16.16 fixed point at its end)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    i = data.index(b"tkhd") - 4
+    (size,) = struct.unpack(">I", data[i : i + 4])
+    w, h = struct.unpack(">II", data[i + size - 8 : i + size])
+    return w >> 16, h >> 16
+
+
+def _scene_state(scene):
+    r = scene.render
+    return {
+        "engine": r.engine,
+        "camera": scene.camera,
+        "size": (r.resolution_x, r.resolution_y, r.resolution_percentage),
+        "fps": r.fps,
+        "frames": (scene.frame_start, scene.frame_end, scene.frame_current),
+        "filepath": r.filepath,
+        "format": r.image_settings.file_format,
+        "stamp": r.use_stamp,
+        "view": scene.view_settings.view_transform,
+        "world": scene.world,
+        "aa": scene.display.render_aa,
+        "objects": sorted(o.name for o in bpy.data.objects),
+        "meshes": len(bpy.data.meshes),
+        "materials": sorted(m.name for m in bpy.data.materials),
+        "cameras": len(bpy.data.cameras),
+        "lights": len(bpy.data.lights),
+        "collections": len(bpy.data.collections),
+        "node_groups": len(bpy.data.node_groups),
+        "worlds": len(bpy.data.worlds),
+        "scenes": len(bpy.data.scenes),
+        "hide_render": {o.name: o.hide_render for o in bpy.data.objects},
+        "modifiers": {o.name: len(o.modifiers) for o in bpy.data.objects},
+    }
+
+
+def test_render_video_one_frame_per_iteration_and_the_scene_is_left_as_it_was(extension, clean_scene, tmp_path):
+    """Timing 'ITERATION': one frame per keyed iteration, at the asked size (made even for H.264);
+    every setting the render touched is back and its helpers (camera, spheres, world) are gone."""
     scene = clean_scene
     _settings(scene, iterations=6)
     _cloud(scene, _blob(80, seed=5))
     assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
     foil = bpy.context.active_object
+    scene.frame_set(3)
+    before = _scene_state(scene)
     path = str(tmp_path / "foil.mp4")
-    n_before = len(bpy.data.objects)
-    result = bpy.ops.ffmg.render_video(filepath=path, resolution_x=32, resolution_y=23, fps=12)
+    result = bpy.ops.ffmg.render_video(filepath=path, resolution_x=32, resolution_y=23, fps=12, timing="ITERATION")
     assert result == {"FINISHED"}
-    assert os.path.getsize(path) > 0
     assert _mp4_frames(path) == foil["ffmg_iterations"] + 1
-    assert scene.camera is not None and scene.render.fps == 12
-    assert (scene.render.resolution_x, scene.render.resolution_y) == (32, 24)  # even for H.264
-    assert any(o.type == "LIGHT" for o in scene.objects)
-    assert len(bpy.data.objects) == n_before + 3  # camera, light, wireframe
-    assert bpy.data.objects["Cloud"].modifiers.get("FFMG Points") is not None
+    assert _mp4_size(path) == (32, 24)
+    assert _scene_state(scene) == before
+
+
+def test_render_video_spends_its_time_where_the_foil_moves(extension, clean_scene, tmp_path):
+    """Timing 'MOTION' (the default): a lead on iteration 0, the seconds asked spread over the volume
+    change, a one-second run-out to the last iteration; the frames kept show the iterations planned."""
+    scene = clean_scene
+    _settings(scene, iterations=12)
+    _cloud(scene, _blob(120, seed=7))
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    path = str(tmp_path / "motion.mp4")
+    keep = tmp_path / "frames"
+    kw = {"resolution_x": 64, "resolution_y": 48, "fps": 10, "seconds": 2.0}
+    assert bpy.ops.ffmg.render_video(filepath=path, frames_dir=str(keep), **kw) == {"FINISHED"}
+    assert _mp4_frames(path) == 5 + 20 + 10  # lead (half the hold) + 2 s + 1 s at 10 fps
+    assert len(os.listdir(keep)) == 35
+
+
+def test_render_video_frames_fill_the_picture_with_the_foil(extension, clean_scene, tmp_path):
+    """In the kept frames the foil's blue spans most of the width or the height (its own camera
+    frames the hull), and the background shows around it."""
+    scene = clean_scene
+    _settings(scene, iterations=3)
+    _cloud(scene, _blob(120, seed=8) * [3.0, 1.0, 1.0])
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    keep = tmp_path / "frames"
+    kw = {"resolution_x": 160, "resolution_y": 120, "timing": "ITERATION", "frames_dir": str(keep)}
+    assert bpy.ops.ffmg.render_video(filepath=str(tmp_path / "f.mp4"), **kw) == {"FINISHED"}
+    image = bpy.data.images.load(str(keep / "00000.png"))
+    w, h = image.size
+    px = np.empty(w * h * 4, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    rgb = px.reshape(h, w, 4)[:, :, :3]
+    blue = (rgb[:, :, 2] > rgb[:, :, 0] + 0.08) & (rgb[:, :, 2] > rgb[:, :, 1])
+    cols, rows = np.flatnonzero(blue.any(axis=0)), np.flatnonzero(blue.any(axis=1))
+    assert len(cols) and len(rows)
+    assert max((cols[-1] - cols[0]) / w, (rows[-1] - rows[0]) / h) > 0.8
+    assert blue.mean() < 0.8
 
 
 def _bad_cloud(kind, scene):
@@ -552,21 +626,19 @@ def test_modal_operator_ticks_then_escape_keeps_the_foil(extension, clean_scene)
     assert (len(bpy.data.objects), len(bpy.data.meshes)) == (n_objects, n_meshes)
 
 
-def test_render_video_cycles_and_wire_follows_a_remeshed_foil(extension, clean_scene, tmp_path):
+def test_render_video_cycles_and_a_remeshed_foil(extension, clean_scene, tmp_path):
     scene = clean_scene
     _settings(scene, iterations=4)
     _cloud(scene, _blob(60, seed=6))
     assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
-    foil = bpy.context.active_object
+    engine = scene.render.engine
     path = str(tmp_path / "cycles.mp4")
-    kw = {"resolution_x": 16, "resolution_y": 11, "engine": "CYCLES", "samples": 1}
+    kw = {"resolution_x": 16, "resolution_y": 11, "engine": "CYCLES", "samples": 1, "timing": "ITERATION"}
     assert bpy.ops.ffmg.render_video(filepath=path, **kw) == {"FINISHED"}
-    assert scene.render.engine == "CYCLES" and _mp4_frames(path) == 5
-    assert (scene.render.resolution_x, scene.render.resolution_y) == (16, 16)  # movies: 16×16 at least
-    wire = foil["ffmg_wire"]
-    assert wire.data == foil.data
+    assert _mp4_frames(path) == 5 and _mp4_size(path) == (16, 16)  # movies: 16×16 at least
+    assert scene.render.engine == engine
     n = len(bpy.data.objects)
     assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}  # iteration 5 refines: a new mesh
-    assert wire.data == foil.data and len(foil.data.shape_keys.key_blocks) == 7
+    assert len(bpy.context.active_object.data.shape_keys.key_blocks) == 7
     assert bpy.ops.ffmg.render_video(filepath=path, **kw) == {"FINISHED"}
     assert len(bpy.data.objects) == n and _mp4_frames(path) == 7

@@ -93,9 +93,10 @@ def test_ten_million_rays_fit_the_default_memory_limit():
 
 @pytest.mark.parametrize("shape, k", [("SPHERICAL", 0.0), ("CONIC", -2.5)])
 def test_two_thread_trace_is_the_one_thread_trace(monkeypatch, shape, k):
-    """The exact surface traced in two halves on two threads and joined gives the very records of
-    one trace on one thread (every field, bit for bit), off-axis light and a world transform
-    included."""
+    """The exact surface traced in two halves on two threads and joined gives the records of one
+    trace on one thread (integers and flags exactly, coordinates to 1e-12), off-axis light and a
+    world transform included. Not bit for bit: numpy's SIMD loops may round an element
+    differently in a half than in one piece, depending on the CPU."""
     from ffmg_addon.optics import cast as cast_mod
 
     s = MirrorSurface(shape, 2.0, 1.2, conic_constant=k)
@@ -112,15 +113,25 @@ def test_two_thread_trace_is_the_one_thread_trace(monkeypatch, shape, k):
 
     one, two = records(10**9), records(10)
     for name in ("origin", "hit", "direction", "valid", "source", "segment", "bounces", "path"):
-        assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True), name
+        assert_same(getattr(one, name), getattr(two, name), name)
     assert two.valid.mean() > 0.9
+
+
+def assert_same(x, y, name, atol=1e-12):
+    """Equal shapes and dtypes; integers and booleans exactly, floats to ``atol`` with NaN where NaN."""
+    assert x.shape == y.shape and x.dtype == y.dtype, name
+    if x.dtype.kind == "f":
+        np.testing.assert_allclose(x, y, rtol=0, atol=atol, equal_nan=True, err_msg=name)
+    else:
+        assert np.array_equal(x, y), name
 
 
 @pytest.mark.parametrize("split", ["both once", "one half again", "both again"])
 def test_two_thread_trace_result_is_the_one_thread_result(monkeypatch, split):
     """Every field of the joined TraceResult (each half written into the joined arrays on its own
-    thread) equals the one-thread trace bit for bit, also when only one half has rays that
-    meet the mirror again (its path is then wider, the other half's is padded with NaN)."""
+    thread) equals the one-thread trace (integers exactly, floats to 1e-12), also when only one
+    half has rays that meet the mirror again (its path is then wider, the other half's is padded
+    with NaN)."""
     import dataclasses
 
     from ffmg_addon.optics import cast as cast_mod
@@ -141,6 +152,4 @@ def test_two_thread_trace_result_is_the_one_thread_result(monkeypatch, split):
     two = cast_mod._trace_surface_parallel(s, o, d, 4)
     assert (one.bounces.max() > 1) == (split != "both once")
     for f in dataclasses.fields(TraceResult):
-        x, y = getattr(one, f.name), getattr(two, f.name)
-        assert x.shape == y.shape and x.dtype == y.dtype, f.name
-        assert np.array_equal(x, y, equal_nan=True), f.name
+        assert_same(getattr(one, f.name), getattr(two, f.name), f.name)

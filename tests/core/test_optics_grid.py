@@ -271,7 +271,9 @@ def test_binning_on_two_threads_matches_the_walk(threads, chunk):
 def test_convergence_bounds_on_two_threads_are_the_one_piece_bounds(shape, monkeypatch):
     """From BOUNDS_THREAD_MIN rays the closest approaches are taken in two halves on two
     threads: minima, maxima and the median of the distances do not depend on the order, so
-    the box is the one-piece box bit for bit (the least-squares sums stay in one piece)."""
+    the box is the one-piece box to rounding (1e-12 of the mirror's size). Not bit for bit: numpy's
+    SIMD loops (AVX-512 or not) may round an element differently in a half than in one piece;
+    a CPU without AVX-512 differed by 6.7e-16."""
     from ffmg_addon.optics import grid as grid_mod
 
     s = MirrorSurface(shape, 2.0, 1.0)
@@ -283,7 +285,7 @@ def test_convergence_bounds_on_two_threads_are_the_one_piece_bounds(shape, monke
         monkeypatch.setattr(grid_mod, "BOUNDS_THREAD_MIN", 2)
         two = convergence_bounds(rec, 0.1)
         for x, y in zip(one, two):
-            np.testing.assert_array_equal(x, y)
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)
         want_lo, want_hi = reference_bounds(rec, 0.1)
         np.testing.assert_allclose(two[0], want_lo, rtol=0, atol=1e-12)
         np.testing.assert_allclose(two[1], want_hi, rtol=0, atol=1e-12)

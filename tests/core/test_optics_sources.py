@@ -80,15 +80,16 @@ def test_one_source_gives_the_rays_it_gives_among_others():
 @pytest.mark.parametrize("n", [1, 2, 7, 1000, 1001])
 def test_random_disc_points_on_two_threads_are_the_one_piece_points(n, monkeypatch):
     """From THREAD_MIN_POINTS on, the disc's polar map runs in two halves on two threads: the
-    same points bit for bit as in one piece, and the same as r (cos a, sin a) written out."""
+    same points as in one piece and as r (cos a, sin a) written out, to rounding (numpy's SIMD
+    sin and cos may round an element differently in a half than in one piece on some CPUs)."""
     from ffmg_addon.optics import sources
 
     monkeypatch.setattr(sources, "THREAD_MIN_POINTS", 10**9)
     one = pupil_points(n, "RANDOM", "DISC", 5, 2)
     monkeypatch.setattr(sources, "THREAD_MIN_POINTS", 1)
     two = pupil_points(n, "RANDOM", "DISC", 5, 2)
-    np.testing.assert_array_equal(one, two)
+    np.testing.assert_allclose(one, two, rtol=0, atol=1e-15)
     u = np.random.default_rng([5, 2]).random((n, 2))
     r, a = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
-    np.testing.assert_array_equal(two, np.stack([r * np.cos(a), r * np.sin(a)], axis=1))
+    np.testing.assert_allclose(two, np.stack([r * np.cos(a), r * np.sin(a)], axis=1), rtol=0, atol=1e-15)
     assert (np.hypot(two[:, 0], two[:, 1]) <= 1.0).all()

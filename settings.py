@@ -1,7 +1,8 @@
-"""``scene.ffmg``: every FFMG and ray parameter as a Blender property.
+"""The scene's settings, beneath both the panels that draw them and the operators that read them.
 
-The properties are generated from the core's parameter dataclasses (``FoilParams``,
-``RayParams``), so names, defaults, limits and descriptions are defined in one place.
+``scene.ffmg``: every FFMG and ray parameter as a Blender property, generated from the core's
+parameter dataclasses (``FoilParams``, ``RayParams``), so names, defaults, limits and
+descriptions are defined in one place. ``scene.ffmg_sources``: the off-axis light sources.
 """
 
 from __future__ import annotations
@@ -9,10 +10,19 @@ from __future__ import annotations
 import dataclasses
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
-from ..ffmg_addon.foil.params import FoilParams
-from ..ffmg_addon.optics.params import RayParams
+from .ffmg_addon.foil.params import FoilParams
+from .ffmg_addon.optics.params import RayParams
+from .ffmg_addon.optics.sources import Source
 
 PARAM_CLASSES = (FoilParams, RayParams)
 
@@ -83,16 +93,52 @@ def reset_to_defaults(settings, cls=None) -> None:
             setattr(settings, f.name, f.default)
 
 
-_classes = (FFMG_SceneSettings,)
+class FFMG_PG_source(bpy.types.PropertyGroup):
+    field_angle: FloatProperty(
+        name="Field Angle",
+        default=1.0,
+        min=0.0,
+        max=89.0,
+        soft_max=30.0,
+        description="Angle between the beam and the mirror's axis (degrees)",
+    )
+    azimuth: FloatProperty(
+        name="Azimuth",
+        default=0.0,
+        min=-360.0,
+        max=360.0,
+        description="Direction of the tilt around the axis, counter-clockwise from the mirror's local +X (degrees)",
+    )
+    ray_count: IntProperty(
+        name="Rays",
+        default=10000,
+        min=1,
+        max=50_000_000,
+        soft_max=1_000_000,
+        description="Rays in this beam",
+    )
+
+
+def extra_sources(scene) -> list[Source]:
+    """The scene's off-axis sources as core Source objects."""
+    coll = getattr(scene, "ffmg_sources", None) or ()
+    return [Source(int(s.ray_count), float(s.field_angle), float(s.azimuth)) for s in coll]
+
+
+_classes = (FFMG_SceneSettings, FFMG_PG_source)
 
 
 def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.ffmg = PointerProperty(type=FFMG_SceneSettings, name="FFMG", description="FFMG settings")
+    bpy.types.Scene.ffmg_sources = CollectionProperty(type=FFMG_PG_source, name="Off-Axis Sources")
+    bpy.types.Scene.ffmg_source_index = IntProperty(name="Active Source", default=0, min=0)
 
 
 def unregister():
+    del bpy.types.Scene.ffmg_source_index
+    del bpy.types.Scene.ffmg_sources
     del bpy.types.Scene.ffmg
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)
