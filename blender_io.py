@@ -170,3 +170,19 @@ class MirrorGeometry:
         nw = normals @ np.linalg.inv(m3)  # normals map by the inverse transpose
         self.normals = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-300)
         self.faces = np.arange(3 * nt, dtype=np.int64).reshape(-1, 3)
+
+
+def frame_selected(context) -> bool:
+    """In a window, frame the selection in the 3D viewport the operator was called from (or the
+    first one on screen), as View → Frame Selected does. Headless there is nothing to frame."""
+    window = getattr(context, "window", None)
+    screen = getattr(context, "screen", None)
+    if window is None or screen is None:
+        return False
+    area = context.area if getattr(context, "area", None) is not None and context.area.type == "VIEW_3D" else None
+    area = area or next((a for a in screen.areas if a.type == "VIEW_3D"), None)
+    region = next((r for r in area.regions if r.type == "WINDOW"), None) if area is not None else None
+    if region is None:
+        return False
+    with context.temp_override(window=window, screen=screen, area=area, region=region):
+        return bpy.ops.view3d.view_selected(use_all_regions=False) == {"FINISHED"}

@@ -3,9 +3,9 @@
 Modules follow the data flow: mirror → rays → grid → cloud → foil → frames → video.
 """
 
-from . import detector, diagnostics, foil_run, mirror, rays, render, segments, sources, validate
+from . import detector, diagnostics, foil_run, mirror, playback, rays, render, segments, sources, validate
 
-_modules = [mirror, segments, sources, rays, detector, foil_run, validate, diagnostics, render]
+_modules = [mirror, segments, sources, rays, detector, foil_run, playback, validate, diagnostics, render]
 
 
 def register():

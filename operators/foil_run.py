@@ -26,8 +26,11 @@ from ..settings import foil_params
 from . import compat, frames
 from .store import CLOUD_KEY, HISTORY_FIELDS, TEST_FIELDS, FoilRecord, empty_births, empty_tests, is_foil
 
-# A modal tick computes iterations for about this long before returning to Blender.
-TICK_SECONDS = 0.1
+# A modal tick computes iterations for about this long before returning to Blender, so Esc is
+# answered within about this long plus one redraw.
+TICK_SECONDS = 0.3
+# At most this share of a modal run's wall time goes to Blender's redraws of the running foil.
+REDRAW_SHARE = 1 / 3
 PREVIEW_NAME = "FFMG Foil (running)"
 
 
@@ -182,7 +185,6 @@ class FoilRun:
             collection.objects.link(foil_obj)
             if self.cloud_obj is not None:
                 foil_obj[CLOUD_KEY] = self.cloud_obj
-            foil_obj.show_wire = True
             for other in context.view_layer.objects:
                 other.select_set(False)
             foil_obj.select_set(True)
@@ -224,6 +226,52 @@ class FoilRun:
         )
 
 
+class TickPacer:
+    """When a modal run refreshes the viewport's preview of the running foil.
+
+    In a window Blender redraws between the ticks. Redrawing the viewport after the preview
+    changed is the expensive part (Mesa's software GL redraws a window in about a second, against
+    a tick's fraction of one); the status bar and the progress cursor cost little. A refresh cycle
+    is one preview refresh, the gap it cost Blender (``R``), then ticks of compute ``c_i`` with
+    their cheap gaps ``g_i``; the next refresh waits until Σc ≥ (1/share − 1)(R + Σg), so Blender
+    takes at most ``share`` of each cycle's wall time. The first tick always refreshes.
+    ``log`` keeps (start, end, gap before, refreshed) per tick; ``clock`` is injectable."""
+
+    def __init__(self, share: float = REDRAW_SHARE, clock=time.perf_counter):
+        self.share = share
+        self.clock = clock
+        self.log = []
+        self._end = None
+        self._compute = 0.0  # compute since the last refresh
+        self._blender = None  # Blender's time since the last refresh (its redraw included); None: none yet
+        self._start = None
+
+    def start(self) -> None:
+        now = self.clock()
+        self._gap = 0.0 if self._end is None else now - self._end
+        if self._blender is not None:
+            self._blender += self._gap
+        self._start = now
+
+    def refresh(self) -> bool:
+        """After a tick's compute: refresh the preview now?"""
+        now = self.clock()
+        self._compute += now - self._start
+        due = self._blender is None or self._compute >= (1.0 / self.share - 1.0) * self._blender
+        self.log.append((self._start, now, self._gap, due))
+        if due:
+            self._compute, self._blender = 0.0, 0.0
+        self._end = now
+        return due
+
+    def redraw_share(self) -> float:
+        """Blender's share of the wall time from the first tick's start to the last tick's end."""
+        if len(self.log) < 2:
+            return 0.0
+        wall = self.log[-1][1] - self.log[0][0]
+        return sum(gap for _, _, gap, _ in self.log[1:]) / wall if wall > 0 else 0.0
+
+
 class _FoilModal:
     """Shared modal driving of a FoilRun: a timer ticks it, Esc stops it keeping what was done."""
 
@@ -253,6 +301,7 @@ class _FoilModal:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
         wm = context.window_manager
+        self._pacer = TickPacer()
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.progress_begin(self._run.iteration, max(self._run.limit, self._run.iteration + 1))
         wm.modal_handler_add(self)
@@ -311,12 +360,22 @@ class _FoilModal:
             self.report(run.level(foil), run.summary(foil, stopped=False))
         return {"FINISHED"}
 
+    _pacer = None
+    # The last modal run's pacer and the time its Esc was handled (read by make test-ui).
+    last_pacer = None
+    last_escape = None
+
     def modal(self, context, event):
         if event.type == "ESC":
+            _FoilModal.last_escape = time.perf_counter()
             return self._end(context, stopped=True)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         run = self._run
+        if self._pacer is None:
+            self._pacer = TickPacer()
+        _FoilModal.last_pacer = self._pacer
+        self._pacer.start()
         try:
             done = run.tick(seconds=TICK_SECONDS)
         except Exception as err:
@@ -324,7 +383,8 @@ class _FoilModal:
             self._abort(context)
             self.report({"ERROR"}, f"The foil stopped on an error, nothing was written: {err}")
             return {"CANCELLED"}
-        self._preview(context)
+        if self._pacer.refresh() and not done:
+            self._preview(context)
         context.window_manager.progress_update(run.iteration)
         compat.set_status_text(context, f"FFMG foil: iteration {run.iteration} / {run.limit} (Esc stops)")
         return self._end(context, stopped=False) if done else {"RUNNING_MODAL"}

@@ -17,7 +17,15 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, StringProperty
 
-from ..blender_io import MirrorGeometry, link_new_object, make_active, mesh_from_arrays, point_cloud_mesh, vertices_of
+from ..blender_io import (
+    MirrorGeometry,
+    frame_selected,
+    link_new_object,
+    make_active,
+    mesh_from_arrays,
+    point_cloud_mesh,
+    vertices_of,
+)
 from ..ffmg_addon.mirrors import MirrorError
 from ..ffmg_addon.optics.analytic import validation_summary
 from ..ffmg_addon.optics.cast import MeshMirror, cast, trace_mirror
@@ -285,6 +293,7 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             rays_obj[RAYS_KEY] = obj.name
             rays_obj.hide_render = True
         make_active(context, cloud)
+        frame_selected(context)  # in a window: the focal body fills the view, not a speck in it
         s = result.stats
         self.report(
             {"INFO"},

@@ -11,7 +11,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..blender_io import triangles_of, world_vertices
+from ..blender_io import frame_selected, triangles_of, world_vertices
 from ..ffmg_addon.geometry import mean_gaussian_curvature, validate_surface
 from .store import CLOUD_KEY, FoilRecord
 
@@ -96,6 +96,7 @@ class FFMG_OT_validate_foil(bpy.types.Operator):
         space = getattr(context, "space_data", None)
         if space is not None and space.type == "VIEW_3D" and space.shading.type == "SOLID":
             space.shading.color_type = "VERTEX"
+        frame_selected(context)  # the colours show only when the foil is more than a speck
         level = {"INFO"} if rep["enclosed_fraction"] == 1.0 and rep["self_intersections"] == 0 else {"WARNING"}
         self.report(
             level,

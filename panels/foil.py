@@ -67,7 +67,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
             col.label(text=f"Iterations: {obj['ffmg_iterations']} ({state})")
             cloud = obj.get("ffmg_cloud")
             if cloud is not None:
-                col.label(text=f"Cloud: {cloud.name}", icon="POINTCLOUD_DATA")
+                col.label(text=cloud.name, icon="POINTCLOUD_DATA")  # the cloud it wraps
             frame = obj.get("ffmg_validated_frame")
             if "ffmg_enclosed_fraction" in obj:
                 col.label(text=f"Enclosed: {100 * obj['ffmg_enclosed_fraction']:.2f}%")

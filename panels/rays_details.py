@@ -56,7 +56,8 @@ class FFMG_PT_rays_sources(RaysSubPanel, bpy.types.Panel):
     def draw(self, context):
         scene = context.scene
         layout = self.layout
-        layout.label(text="Field angle °, azimuth °, rays (plus the on-axis beam)")
+        layout.label(text="Field angle °, azimuth °, rays")
+        layout.label(text="(besides the on-axis beam)")
         row = layout.row()
         row.template_list("FFMG_UL_sources", "", scene, "ffmg_sources", scene, "ffmg_source_index", rows=3)
         col = row.column(align=True)
@@ -131,7 +132,7 @@ class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
             layout.label(text="Cast Rays with a mirror active")
             return
         if obj is not context.active_object:
-            layout.label(text=f"Of {obj.name}", icon="POINTCLOUD_DATA")
+            layout.label(text=obj.name, icon="POINTCLOUD_DATA")  # the focal body the foil wraps
         if "ffmg_rays" in obj:
             draw_pairs(layout, ray_rows(obj))
         image = obj.get("ffmg_grid_image")

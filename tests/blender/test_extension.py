@@ -1,5 +1,6 @@
 """The extension as Blender sees it: registration, settings, the sidebar, presets."""
 
+import importlib
 import os
 
 import bpy
@@ -135,3 +136,61 @@ def test_user_can_save_a_foil_preset():
             for f in os.listdir(base):
                 if f.lower().startswith("stiff"):
                     os.remove(os.path.join(base, f))
+
+
+def _all_panels():
+    return sorted(
+        (cls for cls in bpy.types.Panel.__subclasses__() if getattr(cls, "bl_category", "") == "FFMG"),
+        key=lambda cls: cls.__name__,
+    )
+
+
+def test_every_panel_draws_and_its_labels_fit_the_default_sidebar(clean_scene):
+    """Every FFMG panel, with nothing, a mirror, its focal body, a foil and a detector active:
+    each operator it draws is registered, each property exists, and each label fits the default
+    sidebar width in Blender's UI font (issue 16: "Focal body: 433 cells ≥ 1000 rays (max 9…")."""
+    from layout import TooWide, draw, text_width
+
+    panels = _all_panels()
+    assert len(panels) >= 12
+    clean_scene.ffmg.ray_count, clean_scene.ffmg.grid_resolution = 3000, 16
+    clean_scene.ffmg.subdivision_level, clean_scene.ffmg.deformation_max_iterations = 1, 2
+    states = {"nothing": None}
+    assert bpy.ops.ffmg.add_mirror(shape="CONIC", conic_constant=-0.5) == {"FINISHED"}
+    mirror = bpy.context.active_object
+    states["mirror"] = mirror
+    assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
+    states["focal body"] = bpy.context.active_object
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+    states["foil"] = bpy.context.active_object
+    bpy.context.view_layer.objects.active = mirror
+    assert bpy.ops.ffmg.add_detector() == {"FINISHED"} and bpy.ops.ffmg.analyze_spot() == {"FINISHED"}
+    states["detector"] = bpy.context.active_object
+    drawn = 0
+    for obj in states.values():
+        bpy.context.view_layer.objects.active = obj
+        for cls in panels:
+            log = draw(cls)
+            drawn += log is not None
+    assert drawn >= len(states) * (len(panels) - 1)
+    with pytest.raises(TooWide):  # the check can fail: the label the issue found cut off
+        draw(
+            type(
+                "P",
+                (),
+                {"draw": lambda self, c: self.layout.label(text="Focal body: 433 cells ≥ 1000 rays (max 98,765)")},
+            )
+        )
+    assert text_width("Radius R") < text_width("Radius of curvature")
+
+
+def test_panels_fail_loudly_on_a_missing_operator_or_property(extension):
+    """panels/common.py draws nothing quietly: an unknown operator or property raises."""
+    common = importlib.import_module(f"{extension.module_name}.panels.common")
+    from layout import Layout
+
+    with pytest.raises(LookupError, match="ffmg.no_such_operator"):
+        common.draw_operator(Layout([]), "ffmg.no_such_operator")
+    with pytest.raises(AttributeError, match="no_such_setting"):
+        common.draw_props(Layout([]), bpy.context.scene.ffmg, ("ray_count", "no_such_setting"))

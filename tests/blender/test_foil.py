@@ -17,6 +17,7 @@ import bmesh  # conftest imported bpy first
 import bpy
 import numpy as np
 import pytest
+from layout import draw, labels
 from mathutils.bvhtree import BVHTree
 
 ITERATIONS = 15
@@ -516,34 +517,6 @@ def test_bad_params_and_non_foils(extension, clean_scene):
     assert len(bpy.data.objects) == 1
 
 
-class _Layout:
-    """Records what a panel draws (no window in the bpy module)."""
-
-    def __init__(self, log):
-        self.log = log
-        self.enabled = True
-        self.use_property_split = self.use_property_decorate = False
-
-    def _sub(self, *args, **kwargs):
-        return _Layout(self.log)
-
-    column = row = box = _sub
-
-    def label(self, text="", **kwargs):
-        self.log.append(("label", text))
-
-    def prop(self, data, name, **kwargs):
-        assert hasattr(data, name), name
-        self.log.append(("prop", name))
-
-    def operator(self, idname, **kwargs):
-        self.log.append(("operator", idname, kwargs.get("text")))
-        return type("Props", (), {})()
-
-    def menu(self, *args, **kwargs):
-        self.log.append(("menu", args))
-
-
 def test_panels_draw_foil_and_render_content(extension, run):
     panels = importlib.import_module(f"{extension.module_name}.panels")
     scene, _, foil, _ = run
@@ -554,13 +527,10 @@ def test_panels_draw_foil_and_render_content(extension, run):
         (panels.foil.FFMG_PT_foil, foil_ops),
         (panels.render.FFMG_PT_render, {"ffmg.render_video"}),
     ):
-        log = []
-        cls.draw(type("Panel", (), {"layout": _Layout(log)})(), context)
+        log = draw(cls, context)
         assert expect <= {entry[1] for entry in log if entry[0] == "operator"}
-    log = []
-    panels.foil.FFMG_PT_foil.draw(type("Panel", (), {"layout": _Layout(log)})(), context)
-    labels = " ".join(entry[1] for entry in log if entry[0] == "label")
-    assert "Enclosed: 100.00%" in labels and "Self-intersections: 0" in labels and "Cloud: Cloud" in labels
+    drawn = labels(draw(panels.foil.FFMG_PT_foil, context))
+    assert "Enclosed: 100.00%" in drawn and "Self-intersections: 0" in drawn and "Cloud" in drawn
 
 
 def test_modal_operator_ticks_then_escape_keeps_the_foil(extension, clean_scene):
@@ -642,3 +612,20 @@ def test_render_video_cycles_and_a_remeshed_foil(extension, clean_scene, tmp_pat
     assert len(bpy.context.active_object.data.shape_keys.key_blocks) == 7
     assert bpy.ops.ffmg.render_video(filepath=path, **kw) == {"FINISHED"}
     assert len(bpy.data.objects) == n and _mp4_frames(path) == 7
+
+
+def test_the_header_names_the_iteration_on_screen(extension, clean_scene):
+    """The viewport header shows the active shape key: it follows the frame (issue 16: it read
+    "Foil : Iteration 0" on every frame), and the shape shown is still the frame's iteration."""
+    scene = clean_scene
+    _settings(scene, iterations=5)
+    _cloud(scene, _blob(60, seed=9))
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    for k in (0, 3, 5, 9):
+        scene.frame_set(scene.frame_start + k)
+        shown = min(k, 5)
+        assert foil.active_shape_key.name == f"Iteration {shown}"
+        np.testing.assert_allclose(
+            _evaluated(foil), _ops(extension, "frames").iteration_positions(foil, shown), atol=1e-6
+        )

@@ -12,6 +12,7 @@ import importlib
 import bpy
 import numpy as np
 import pytest
+from layout import draw, labels
 
 R, D = 2.0, 1.0
 
@@ -34,7 +35,7 @@ def _activate(obj):
 def _counts(extension, scene, mirror, box=None):
     """The core's density grid for the same mirror, settings and box (the rays are seeded)."""
     cast = extension.core("optics.cast")
-    settings = importlib.import_module(f"{extension.module_name}.panels.settings")
+    settings = importlib.import_module(f"{extension.module_name}.settings")
     surface = importlib.import_module(f"{extension.module_name}.operators.mirror").mirror_surface_of(mirror)
     result = cast.cast_surface(surface, np.array(mirror.matrix_world), settings.ray_params(scene), box=box)
     return result.density
@@ -134,13 +135,11 @@ def test_no_image_unless_asked_and_the_choice_is_not_remembered(clean_scene):
     assert len(bpy.data.images) == images + 1
     _activate(mirror)
     assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}  # SKIP_SAVE: the scene's setting decides again
-    expected = images + 1 + (getattr(clean_scene.ffmg, "grid_output", "NONE") == "IMAGE")
-    assert len(bpy.data.images) == expected
+    assert clean_scene.ffmg.grid_output == "NONE"
+    assert len(bpy.data.images) == images + 1
 
 
 def test_scene_setting_decides_when_the_operator_is_not_told(clean_scene):
-    if not hasattr(clean_scene.ffmg, "grid_output"):
-        pytest.skip("scene.ffmg.grid_output is not a setting in this build")
     _settings(clean_scene)
     _mirror()
     clean_scene.ffmg.grid_output = "IMAGE"
@@ -206,35 +205,15 @@ def test_a_failing_image_leaves_nothing_half_built(extension, clean_scene, monke
     assert not any(name in bpy.data.images for name in images.made)
 
 
-class _Layout:
-    def __init__(self, log):
-        object.__setattr__(self, "log", log)
-
-    def __getattr__(self, name):
-        def call(*args, **kwargs):
-            self.log.append((name, args[1] if name == "prop" else kwargs.get("text", "")))
-            return self
-
-        return call
-
-    def __setattr__(self, name, value):
-        self.log.append(("set", name, value))
-
-
 def _draw(panel_cls):
-    log = []
-    panel_cls.draw(type("P", (), {"layout": _Layout(log)})(), bpy.context)
-    return log
+    return draw(panel_cls, bpy.context)
 
 
 def test_rays_panel_offers_the_grid_image_and_shows_it(clean_scene):
     _settings(clean_scene)
     log = _draw(bpy.types.FFMG_PT_rays_settings)
-    if hasattr(clean_scene.ffmg, "grid_output"):
-        assert ("prop", "grid_output") in log  # drawn with the other grid settings
-    else:
-        assert ("operator", "Cast Rays, Keep Grid Image") in log and ("set", "grid_output", "IMAGE") in log
+    assert ("prop", "grid_output") in log  # drawn with the other grid settings
     _mirror()
     assert bpy.ops.ffmg.cast_rays(grid_output="IMAGE") == {"FINISHED"}
-    labels = [entry[1] for entry in _draw(bpy.types.FFMG_PT_rays_results) if entry[0] == "label"]
-    assert any(text.startswith("Grid image: ") and "Density" in text for text in labels)
+    image = bpy.context.active_object["ffmg_grid_image"]
+    assert f"Image: {image.size[0]}×{image.size[1]}" in labels(_draw(bpy.types.FFMG_PT_rays_results))

@@ -10,6 +10,7 @@ import math
 import bpy
 import numpy as np
 import pytest
+from layout import draw, labels
 from mathutils import Matrix
 
 R, D = 2.0, 1.0
@@ -281,32 +282,9 @@ def test_off_axis_sources_and_per_source_spot(clean_scene, tmp_path):
     assert len(clean_scene.ffmg_sources) == 0
 
 
-class _Layout:
-    """Stands in for a UI layout: accepts every call, returns itself, records labels."""
-
-    def __init__(self, log):
-        self.log = log
-
-    def __getattr__(self, name):
-        def call(*args, **kwargs):
-            if name == "label":
-                self.log.append(kwargs.get("text", ""))
-            return self
-
-        return call
-
-    def __setattr__(self, name, value):
-        if name == "log":
-            object.__setattr__(self, name, value)
-
-
 def _draw(panel_cls, context):
-    log = []
-    panel = type("P", (), {"layout": _Layout(log)})()
-    if hasattr(panel_cls, "poll") and not panel_cls.poll(context):
-        return None
-    panel_cls.draw(panel, context)
-    return log
+    log = draw(panel_cls, context)
+    return None if log is None else labels(log)
 
 
 def test_panels_draw_the_last_run(clean_scene):
@@ -314,16 +292,24 @@ def test_panels_draw_the_last_run(clean_scene):
     panels = [getattr(bpy.types, n) for n in ("FFMG_PT_rays", "FFMG_PT_rays_settings", "FFMG_PT_rays_results")]
     for p in panels:
         _draw(p, bpy.context)
+    assert _draw(bpy.types.FFMG_PT_rays_results, bpy.context)[0] == "No results yet:"
     mirror = _add_mirror()
     bpy.ops.ffmg.cast_rays()
+    cloud = bpy.context.active_object
     log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
-    assert any(line.startswith("Rays traced: 3,000") for line in log)
-    assert any("Traced vs analytical" in line for line in log)
+    assert log[log.index("Rays") + 1] == "3,000"
+    assert "Traced vs exact" in log and "Marginal, traced" in log
+    # a foil shows the run of the cloud it wraps (issue 16: "No results yet" with the foil active)
+    clean_scene.ffmg.subdivision_level = 1
+    clean_scene.ffmg.deformation_max_iterations = 2
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
+    assert log[0] == cloud.name and log[log.index("Rays") + 1] == "3,000"
     _activate(mirror)
     bpy.ops.ffmg.add_detector()
     bpy.ops.ffmg.analyze_spot()
     log = _draw(bpy.types.FFMG_PT_rays_results, bpy.context)
-    assert any(line.startswith("RMS radius") for line in log)
+    assert "RMS radius" in log
     _draw(bpy.types.FFMG_PT_rays_sources, bpy.context)
 
 
