@@ -626,6 +626,5 @@ def test_the_header_names_the_iteration_on_screen(extension, clean_scene):
         scene.frame_set(scene.frame_start + k)
         shown = min(k, 5)
         assert foil.active_shape_key.name == f"Iteration {shown}"
-        np.testing.assert_allclose(
-            _evaluated(foil), _ops(extension, "frames").iteration_positions(foil, shown), atol=1e-6
-        )
+        keyed = _ops(extension, "frames").iteration_positions(foil, shown)
+        np.testing.assert_allclose(_evaluated(foil)[0], keyed, atol=1e-6)
