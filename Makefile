@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PLATFORM_ZIP = $(firstword $(wildcard dist/ffmg-*-linux_x64.zip))
 
-.PHONY: all venv test test-matrix lint test-core test-blender test-installed test-blender-real dist dist-linux demo bench clean
+.PHONY: all venv test test-matrix lint test-core test-blender test-installed test-blender-real test-ui dist dist-linux demo bench clean
 
 all: test
 
@@ -18,6 +18,7 @@ $(STAMP): requirements-dev.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements-dev.txt
+	$(PY) scripts/venv_link.py
 	@touch $@
 
 venv: $(STAMP)
@@ -47,6 +48,11 @@ test-installed: dist-linux
 # Extra pytest arguments: make test-blender-real PYTEST_ARGS='-k mirror'.
 test-blender-real: dist-linux
 	scripts/real_blender.sh $(abspath $(PLATFORM_ZIP)) $(PYTEST_ARGS)
+
+# The first hour of a user in a real window: Debian's Blender 4.3 under Xvfb, driven by simulated
+# events (clicks in the FFMG sidebar, Esc, Ctrl+Z, Render Video); screenshots and results in out/ui.
+test-ui: dist-linux
+	scripts/ui_blender.sh $(abspath $(PLATFORM_ZIP)) out/ui
 
 test: lint test-core test-blender test-installed
 

@@ -184,5 +184,6 @@ def frame_selected(context) -> bool:
     region = next((r for r in area.regions if r.type == "WINDOW"), None) if area is not None else None
     if region is None:
         return False
+    context.view_layer.update()  # a new object has no bounds until the depsgraph has seen it
     with context.temp_override(window=window, screen=screen, area=area, region=region):
         return bpy.ops.view3d.view_selected(use_all_regions=False) == {"FINISHED"}

@@ -229,9 +229,10 @@ class FoilRun:
 class TickPacer:
     """When a modal run refreshes the viewport's preview of the running foil.
 
-    In a window Blender redraws between the ticks. Redrawing the viewport after the preview
-    changed is the expensive part (Mesa's software GL redraws a window in about a second, against
-    a tick's fraction of one); the status bar and the progress cursor cost little. A refresh cycle
+    In a window Blender redraws between the ticks. Redrawing after the preview or the status
+    bar's text changed is the expensive part (measured under Xvfb on Mesa's software GL: about
+    1.2 s a tick when both changed every tick, against 0.34 s of compute); the progress number
+    on the cursor costs nothing. A refresh cycle
     is one preview refresh, the gap it cost Blender (``R``), then ticks of compute ``c_i`` with
     their cheap gaps ``g_i``; the next refresh waits until Σc ≥ (1/share − 1)(R + Σg), so Blender
     takes at most ``share`` of each cycle's wall time. The first tick always refreshes.
@@ -383,10 +384,12 @@ class _FoilModal:
             self._abort(context)
             self.report({"ERROR"}, f"The foil stopped on an error, nothing was written: {err}")
             return {"CANCELLED"}
+        # The cursor's progress number costs no redraw; the preview and the status bar's text do
+        # (the status text alone costs Blender 0.2-1 s a tick on software GL), so they wait for the pacer.
+        context.window_manager.progress_update(run.iteration)
         if self._pacer.refresh() and not done:
             self._preview(context)
-        context.window_manager.progress_update(run.iteration)
-        compat.set_status_text(context, f"FFMG foil: iteration {run.iteration} / {run.limit} (Esc stops)")
+            compat.set_status_text(context, f"FFMG foil: iteration {run.iteration} / {run.limit} (Esc stops)")
         return self._end(context, stopped=False) if done else {"RUNNING_MODAL"}
 
 

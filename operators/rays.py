@@ -282,7 +282,9 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             gobj["ffmg_cell_size"] = float(grid.cell)
             gobj["ffmg_grid_lo"] = [float(x) for x in grid.lo]
             gobj.hide_set(True)
-        reach = 1.5 * float(np.linalg.norm(grid.hi - grid.lo)) + float(
+        # The drawn rays end just past the grid, so they show the light converging without a
+        # thicket of lines far beyond the focal body.
+        reach = 0.5 * float(np.linalg.norm(grid.hi - grid.lo)) + float(
             np.median(np.linalg.norm(records.hit[records.valid] - (grid.lo + grid.hi) / 2, axis=1))
         )
         verts, edges = ray_lines(records, params.draw_ray_count, reach)
@@ -292,6 +294,7 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
             )
             rays_obj[RAYS_KEY] = obj.name
             rays_obj.hide_render = True
+            rays_obj.hide_select = True  # a click in the viewport picks the focal body, not a ray
         make_active(context, cloud)
         frame_selected(context)  # in a window: the focal body fills the view, not a speck in it
         s = result.stats

@@ -47,6 +47,8 @@ from .store import CLOUD_KEY, FoilRecord, is_foil
 POINTS_MODIFIER = "FFMG Points"
 CLOUD_COLOR = (0.95, 0.45, 0.1, 1.0)
 HELPERS = "FFMG Render (temporary)"
+# Scripts may follow a render: each listener is called with (frames done, frames in all).
+progress_listeners = []
 FILM_ALPHA = 0.55
 
 
@@ -332,6 +334,8 @@ def render_frames(scene, foil, plan, caption: str, out_dir: str, engine: str, sa
         previous = k
         if progress is not None:
             progress(j + 1)
+        for listener in list(progress_listeners):
+            listener(j + 1, len(plan))
     return paths, used
 
 

@@ -27,7 +27,17 @@ PLATFORMS = {
     "macos-arm64": "macosx_12_0_arm64",
     "macos-x64": "macosx_10_13_x86_64",
 }
-SOURCE_ENTRIES = ("__init__.py", "blender_manifest.toml", "ffmg_addon", "operators", "panels", "README.md", "LICENSE")
+SOURCE_ENTRIES = (
+    "__init__.py",
+    "blender_manifest.toml",
+    "settings.py",
+    "blender_io.py",
+    "ffmg_addon",
+    "operators",
+    "panels",
+    "README.md",
+    "LICENSE",
+)
 CACHE = os.environ.get("FFMG_WHEEL_CACHE", os.path.expanduser("~/.cache/ffmg-wheels/scipy"))
 
 

@@ -3,18 +3,23 @@
     python scripts/demo.py --out out [--quick]
 
 A spherical mirror, collimated on-axis light, the focal body at the paper's 1% floor, FFMG
-with the paper's parameters; then out/ holds the .blend, the MP4 of the contraction, PNG
-figures matching the paper's, the ray records and summary.json (optics numbers, the wrap's
-guarantees, timings). A line per stage; every output is rewritten on each run.
+with the paper's parameters; then out/ holds the .blend, the MP4 of the contraction, three
+stills from it, PNG figures matching the paper's, the ray records and summary.json (optics
+numbers, the wrap's guarantees, timings). One line per stage and a progress bar while the video
+renders; Blender's own output (a line or two per rendered frame, and its EGL probing) goes to
+out/demo.log, and any error line in it is shown at the end. Every output is rewritten on each run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -31,7 +36,12 @@ RADIUS_OF_CURVATURE = 2.0
 APERTURE = 1.5
 RAYS = 200_000
 GRID_RESOLUTION = 32
-FIGURE_ITERATIONS = (50, 100, 150, 199)
+# The figure's cuts: the refined hull, then where these shares of the volume change are done, and the end.
+FIGURE_SHARES = (0.25, 0.6, 0.95)
+STILLS = ("still_hull.png", "still_contracting.png", "still_foil.png")
+# Lines Blender prints while it probes EGL displays before rendering headless (harmless: it then
+# renders on the one that works); anything else with "error" in it is shown.
+HARMLESS = ("EGL Error (0x3009): EGL_BAD_MATCH",)
 
 OUTPUTS = (
     "ffmg_demo.blend",
@@ -46,17 +56,71 @@ OUTPUTS = (
     "fig_iterations.png",
     "fig_test_point_forces.png",
     "fig_nn_volume.png",
+    *STILLS,
+    "demo.log",
 )
 
 
 class Stages:
-    def __init__(self):
+    """One line per stage on the terminal; Blender's own output (C code writing to the process's
+    stdout and stderr: a line or two per rendered frame, its EGL probing) goes to the log file."""
+
+    def __init__(self, log_path):
         self.t0 = time.perf_counter()
         self.timings = {}
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.terminal = os.fdopen(os.dup(1), "w", buffering=1)
+        self.log_path = log_path
+        self.log = open(log_path, "w")  # noqa: SIM115  (closed by close())
+        self._saved = [os.dup(1), os.dup(2)]
+        os.dup2(self.log.fileno(), 1)
+        os.dup2(self.log.fileno(), 2)
+
+    def say(self, text, end="\n"):
+        self.terminal.write(text + end)
+        self.terminal.flush()
 
     def done(self, name, start, message):
         self.timings[name] = round(time.perf_counter() - start, 3)
-        print(f"[demo {time.perf_counter() - self.t0:7.1f} s] {message}", flush=True)
+        self.say(f"[demo {time.perf_counter() - self.t0:6.1f} s] {message}")
+
+    def bar(self, label, n, total, width=30):
+        filled = round(width * n / max(total, 1))
+        if filled == getattr(self, "_filled", None) and n < total:
+            return  # redrawn only when it grows (a log file gets a few dozen updates, not one a frame)
+        self._filled = filled
+        end = "\n" if n >= total else ""
+        bar = "#" * filled + "." * (width - filled)
+        self.say(f"\r[demo {time.perf_counter() - self.t0:6.1f} s] {label} [{bar}] {n}/{total}", end)
+
+    def close(self):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(self._saved[0], 1)
+        os.dup2(self._saved[1], 2)
+        self.log.close()
+        errors = []
+        with open(self.log_path, errors="replace") as fh:
+            for line in fh:
+                if ("error" in line.lower() or "traceback" in line.lower()) and not line.startswith(HARMLESS):
+                    errors.append(line.rstrip())
+        for line in errors[:20]:
+            self.say(f"[demo] Blender said: {line}")
+
+
+@contextlib.contextmanager
+def frame_progress(stages, label, render_module):
+    """A progress bar that advances with every frame of the video (Render Video's listeners)."""
+
+    def on_frame(n, total):
+        stages.bar(label, n, total)
+
+    render_module.progress_listeners.append(on_frame)
+    try:
+        yield
+    finally:
+        render_module.progress_listeners.remove(on_frame)
 
 
 def world_positions(obj, depsgraph):
@@ -91,8 +155,18 @@ def read_csv(path):
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
 
 
-def run(out: str, quick: bool) -> dict:
-    stages = Stages()
+def figure_iterations(volume, shares=FIGURE_SHARES) -> list[int]:
+    """Iterations where these shares of the foil's volume change are done, and the last one."""
+    v = np.asarray(volume, dtype=float)
+    change = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(v)))])
+    last = len(v) - 1
+    if change[-1] <= 0:
+        return sorted({max(1, round(s * last)) for s in shares} | {last})
+    picks = [int(np.searchsorted(change, s * change[-1])) for s in shares]
+    return sorted({min(max(k, 1), last) for k in picks} | {last})
+
+
+def run(out: str, quick: bool, stages, extension: str = "ffmg") -> dict:
     summary = {"parameters": {}, "optics": {}, "focal_body": {}, "foil": {}, "timings_s": stages.timings}
     scene = bpy.context.scene
 
@@ -176,20 +250,22 @@ def run(out: str, quick: bool) -> dict:
     depsgraph = bpy.context.evaluated_depsgraph_get()
     faces = triangles(foil)
     last = int(foil["ffmg_iterations"])
+    history = read_csv(os.path.join(out, "diagnostics.csv"))
+    picked = figure_iterations(history["volume"])
     frames = {}
-    for k in (0, *FIGURE_ITERATIONS, last):
-        k = min(k, last)
+    for k in (0, *picked):
         scene.frame_set(scene.frame_start + k)
         frames[k] = world_positions(foil, depsgraph)
     hull = ConvexHull(points)
     summary["foil"]["volume_over_hull"] = float(_volume(frames[last], faces) / hull.volume)
     summary["foil"]["closed_manifold"] = _closed(faces)
     demo_figures.cloud(os.path.join(out, "fig_cloud.png"), points, density)
-    demo_figures.hull_and_refined(os.path.join(out, "fig_hull_refined.png"), points, hull.simplices, frames[0], faces)
-    demo_figures.iterations(
-        os.path.join(out, "fig_iterations.png"), points, {k: frames[min(k, last)] for k in FIGURE_ITERATIONS}, faces
+    faces_at_0 = int(history["n_faces"][0]) if "n_faces" in history else len(faces)
+    demo_figures.hull_and_refined(
+        os.path.join(out, "fig_hull_refined.png"), points, hull.simplices, frames[0], faces, faces_at_0
     )
-    history = read_csv(os.path.join(out, "diagnostics.csv"))
+    demo_figures.iterations(os.path.join(out, "fig_iterations.png"), points, frames, faces)
+    summary["foil"]["figure_iterations"] = picked
     demo_figures.nn_and_volume(
         os.path.join(out, "fig_nn_volume.png"), history["iteration"], history["mean_nn_distance"], history["volume"]
     )
@@ -213,29 +289,19 @@ def run(out: str, quick: bool) -> dict:
     scene.render.resolution_percentage = 100
     scene.render.fps = 24
     bpy.context.view_layer.objects.active = foil
-    bpy.ops.ffmg.render_video(filepath=os.path.join(out, "ffmg_foil.mp4"))
-    stages.done("video", t, f"rendered {last + 1} frames to ffmg_foil.mp4")
-
-    t = time.perf_counter()
-    # Stills for the user's guide, with the camera and light render_video set up.
-    render = scene.render
-    render.image_settings.file_format = "PNG"
-    for name, frame, show_foil in (
-        ("still_focal_body.png", last, False),
-        ("still_hull.png", 0, True),
-        ("still_foil.png", last, True),
-    ):
-        scene.frame_set(scene.frame_start + frame)
-        # The focal body alone: hide every mesh but the cloud (the foil and its wireframe copy).
-        for obj in scene.objects:
-            if obj.type == "MESH" and obj is not cloud:
-                obj.hide_render = not show_foil or obj in (mirror, detector)
-        render.filepath = os.path.join(out, name)
-        bpy.ops.render.render(write_still=True)
-    for obj in scene.objects:
-        obj.hide_render = obj in (mirror, detector)
-    scene.frame_set(scene.frame_start + last)
-    stages.done("stills", t, "rendered stills of the focal body, the refined hull and the final foil")
+    keep = tempfile.mkdtemp(prefix="ffmg-demo-frames-")
+    try:
+        seconds = 2.0 if quick else 6.0
+        with frame_progress(stages, "rendering the video", sys.modules[f"{extension}.operators.render"]):
+            bpy.ops.ffmg.render_video(filepath=os.path.join(out, "ffmg_foil.mp4"), seconds=seconds, frames_dir=keep)
+        frames_kept = sorted(os.listdir(keep))
+        # Stills for the user's guide: the video's first frame, one mid-contraction, its last.
+        for name, index in zip(STILLS, (0, len(frames_kept) // 3, len(frames_kept) - 1), strict=True):
+            shutil.copyfile(os.path.join(keep, frames_kept[index]), os.path.join(out, name))
+    finally:
+        shutil.rmtree(keep, ignore_errors=True)
+    summary["video"] = {"frames": len(frames_kept), "seconds": round(time.perf_counter() - t, 1)}
+    stages.done("video", t, f"rendered the contraction as {len(frames_kept)} frames to ffmg_foil.mp4 and 3 stills")
 
     t = time.perf_counter()
     bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "ffmg_demo.blend"))
@@ -274,17 +340,21 @@ def main() -> int:
         if os.path.exists(path):
             os.remove(path)
     t0 = time.perf_counter()
-    with extension_from_source():
-        bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
-        try:
-            summary = run(out, args.quick)
-        except RuntimeError as err:  # an operator reported an error
-            print(f"demo: {err}", file=sys.stderr)
-            return 1
+    stages = Stages(os.path.join(out, "demo.log"))
+    try:
+        with extension_from_source():
+            bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
+            try:
+                summary = run(out, args.quick, stages)
+            except RuntimeError as err:  # an operator reported an error
+                stages.say(f"demo: {err}")
+                return 1
+    finally:
+        stages.close()
     summary["timings_s"]["total"] = round(time.perf_counter() - t0, 3)
     with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=2, default=lambda o: o if isinstance(o, (int, float, str)) else str(o))
-    print(f"[demo {summary['timings_s']['total']:7.1f} s] wrote {os.path.join(out, 'summary.json')}", flush=True)
+    stages.say(f"[demo {summary['timings_s']['total']:6.1f} s] wrote {os.path.join(out, 'summary.json')}")
     return 0
 
 

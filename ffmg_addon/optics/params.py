@@ -89,7 +89,7 @@ class RayParams:
         ),
     )
     draw_ray_count: int = param(
-        200,
+        48,
         "Rays drawn in the viewport as an edges mesh after a cast (an even sample of the rays that hit); 0 draws none",
         min=0,
         max=100_000,

@@ -628,3 +628,35 @@ def test_the_header_names_the_iteration_on_screen(extension, clean_scene):
         assert foil.active_shape_key.name == f"Iteration {shown}"
         keyed = _ops(extension, "frames").iteration_positions(foil, shown)
         np.testing.assert_allclose(_evaluated(foil)[0], keyed, atol=1e-6)
+
+
+def test_the_modal_pacer_keeps_blenders_redraws_to_a_third_of_the_wall_time(extension):
+    """TickPacer on a made-up clock: ticks compute 0.3 s; a tick after a refresh of the preview
+    costs Blender a redraw of 1.5 s, any other 0.05 s. The first tick refreshes; afterwards the
+    refreshes wait so that Blender's share of the wall time stays at most a third (the window's
+    measured case was 1.2 s of redraw against 0.34 s of compute, every tick, before)."""
+    foil_run = _ops(extension, "foil_run")
+    now = [0.0]
+    pacer = foil_run.TickPacer(clock=lambda: now[0])
+    refreshed = []
+    for _ in range(200):
+        pacer.start()
+        now[0] += 0.3  # compute
+        refreshed.append(pacer.refresh())
+        now[0] += 1.5 if refreshed[-1] else 0.05  # Blender's redraw before the next tick
+    assert refreshed[0] and 10 < sum(refreshed) < 60
+    # each complete cycle (a refresh tick's end to the next refresh tick's end): Blender ≤ 1/3
+    ends = [i for i, r in enumerate(refreshed) if r]
+    for a, b in zip(ends, ends[1:]):
+        wall = pacer.log[b][1] - pacer.log[a][1]
+        blender = sum(pacer.log[i][2] for i in range(a + 1, b + 1))
+        assert blender <= wall / 3 + 1e-9
+    assert pacer.redraw_share() < 0.34  # the last cycle is cut short
+    # every tick refreshing (as before the pacer) would have given Blender 1.5 / 1.8 of the time
+    always = foil_run.TickPacer(share=1.0, clock=lambda: now[0])
+    for _ in range(20):
+        always.start()
+        now[0] += 0.3
+        assert always.refresh()
+        now[0] += 1.5
+    assert always.redraw_share() > 0.8
