@@ -56,9 +56,10 @@ test-ui: dist-linux
 
 test: lint test-core test-blender test-installed
 
-# Blender 4.2 LTS and 5.0 (bpy wheels) and the core on numpy 2; environments cached in ~/.cache.
-test-matrix:
-	scripts/test_matrix.sh
+# Blender 4.2 LTS and 5.0 (bpy wheels), 5.3 (Python 3.13, the installed zip) and the core on
+# numpy 2; environments cached in ~/.cache.
+test-matrix: dist-linux
+	scripts/test_matrix.sh $(abspath $(PLATFORM_ZIP))
 
 dist: $(STAMP)
 	$(PY) scripts/build_dist.py
