@@ -160,7 +160,7 @@ class FFMG_OT_analyze_spot(_DetectorOperator, bpy.types.Operator):
     bl_label = "Analyze Spot"
 
     table_path: StringProperty(
-        name="Through-Focus CSV",
+        name="Focus Table CSV",
         subtype="FILE_PATH",
         default="",
         description="Write RMS and geometric radius against plane position along the normal to this CSV",

@@ -303,6 +303,7 @@ class _FoilModal:
             return {"CANCELLED"}
         wm = context.window_manager
         self._pacer = TickPacer()
+        self._quiet_viewport(context)
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.progress_begin(self._run.iteration, max(self._run.limit, self._run.iteration + 1))
         wm.modal_handler_add(self)
@@ -340,11 +341,35 @@ class _FoilModal:
                 bpy.data.meshes.remove(mesh)
         self._preview_obj = None
 
+    _saved_aa = None
+
+    def _quiet_viewport(self, context):
+        """While the foil runs, the viewport draws one anti-aliasing sample a redraw, not eight.
+
+        Blender's viewport accumulates its anti-aliasing samples (8 by default) over one redraw
+        each after anything changed: measured in a window on Mesa's software GL, that is about
+        0.9 s of redrawing after every tick for eight ticks, whatever the tick did (0.001 s with
+        the samples off). The preference is put back when the run ends (Esc, the end, an error)."""
+        system = getattr(getattr(context, "preferences", None), "system", None)
+        if system is None or not hasattr(system, "viewport_aa") or system.viewport_aa == "OFF":
+            return
+        self._saved_aa = (system.viewport_aa, context.preferences.is_dirty)
+        system.viewport_aa = "OFF"
+
+    def _restore_viewport(self, context):
+        if self._saved_aa is None:
+            return
+        aa, dirty = self._saved_aa
+        self._saved_aa = None
+        context.preferences.system.viewport_aa = aa
+        context.preferences.is_dirty = dirty
+
     def _abort(self, context):
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         compat.set_status_text(context, None)
+        self._restore_viewport(context)
         self._remove_preview()
 
     def _end(self, context, stopped: bool):

@@ -36,7 +36,7 @@ def shape(items, description: str):
 
 
 def radius_of_curvature(description: str, **kwargs):
-    return distance("Radius of Curvature", description, 2.0, min=1e-6, soft_max=100.0, **kwargs)
+    return distance("Radius R", description, 2.0, min=1e-6, soft_max=100.0, **kwargs)
 
 
 def aperture(description: str, **kwargs):
@@ -44,7 +44,7 @@ def aperture(description: str, **kwargs):
 
 
 def conic_constant(description: str):
-    return FloatProperty(name="Conic Constant", default=0.0, soft_min=-5.0, soft_max=5.0, description=description)
+    return FloatProperty(name="Conic k", default=0.0, soft_min=-5.0, soft_max=5.0, description=description)
 
 
 def resolution(description: str, *, min: int, max: int, soft_max: int):

@@ -208,7 +208,7 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         description="Also write the per-ray records as CSV (one row per ray); empty writes nothing",
     )
     summary_path: StringProperty(
-        name="Validation Summary",
+        name="Summary JSON",
         subtype="FILE_PATH",
         default="",
         description="For exact mirrors, write the traced-versus-analytical comparison as JSON; empty writes nothing",

@@ -282,12 +282,23 @@ def steps():
     cloud = bpy.context.active_object
     yield 0.5
     shot = yield from screenshot("03-focal-body")
+    # The redo panel (Adjust Last Operation, bottom left): opened, its labels must not be cut.
+    hud = next((r for r in area.regions if r.type == "HUD" and r.width > 1), None)
+    if check("Cast Rays offers its redo panel", hud is not None):
+        events.click(hud.x + 30, hud.y + hud.height - 12)
+        yield 1.0
+        yield from screenshot("03-redo-panel")
+        hud = next((r for r in area.regions if r.type == "HUD" and r.width > 1), None)
+        RESULTS["measured"]["redo_panel_px"] = [hud.width, hud.height] if hud else None
+        events.click(hud.x + 30, hud.y + hud.height - 12) if hud else None
+        yield 0.5
     framed = _framed_share(cloud, area, region)
     RESULTS["measured"]["focal_body_view_share"] = framed
     check("after Cast Rays the focal body fills the view (Frame Selected)", framed > 0.3, f"{framed:.2f} of its width")
 
     # Run Foil in the window: modal, progress shown, Esc stops it and keeps the foil.
     scene.ffmg.deformation_max_iterations = 200
+    aa = bpy.context.preferences.system.viewport_aa
     yield from click_button(events, sidebar, "bpy.ops.ffmg.run_foil(", "Run Foil")
     ok = yield from wait_until(lambda: "FFMG Foil (running)" in bpy.data.objects, 60)
     check("Run Foil runs modally and shows the running foil", ok)
@@ -312,6 +323,7 @@ def steps():
             0 < k < 200 and len(foil.data.shape_keys.key_blocks) == k + 1,
             k,
         )
+    check("the viewport's anti-aliasing preference is back", bpy.context.preferences.system.viewport_aa == aa, aa)
     pacer = foil_run._FoilModal.last_pacer
     if pacer is not None and foil_run._FoilModal.last_escape is not None:
         _measure(pacer, foil_run._FoilModal.last_escape - sent, iteration_before_esc)
