@@ -28,7 +28,7 @@ from .store import CLOUD_KEY, HISTORY_FIELDS, TEST_FIELDS, FoilRecord, empty_bir
 
 # A modal tick computes iterations for about this long before returning to Blender, so Esc is
 # answered within about this long plus one redraw.
-TICK_SECONDS = 0.3
+TICK_SECONDS = 0.2
 # At most this share of a modal run's wall time goes to Blender's redraws of the running foil.
 REDRAW_SHARE = 1 / 3
 PREVIEW_NAME = "FFMG Foil (running)"

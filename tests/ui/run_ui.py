@@ -36,6 +36,7 @@ REQUESTS = os.path.join(OUT, "requests")
 MODULE = "bl_ext.user_default.ffmg"
 RESULTS = {"checks": [], "reports": [], "measured": {}, "screenshots": []}
 T0 = time.perf_counter()
+EVENTS = []  # the main window's event generator, once made
 
 
 def log(message):
@@ -141,9 +142,17 @@ def screenshot(name):
     path = os.path.join(SHOTS, f"{name}.png")
     if os.path.exists(path):
         os.remove(path)
+    # Let Blender draw what the last events changed: a panel that grew opens over a few redraws,
+    # and with simulated events Blender redraws only when something happens.
+    if EVENTS:
+        events = EVENTS[0]
+        for dx in (1, -1, 1, -1, 0):
+            events.move(events.x + dx, events.y)
+            yield 0.15
+    yield 0.5
     with open(os.path.join(REQUESTS, name), "w") as fh:
         fh.write(name)
-    yield 0.8  # let Blender draw what the last events changed
+    yield 0.3
     ok = yield from wait_until(lambda: os.path.exists(path) and not os.path.exists(os.path.join(REQUESTS, name)), 10)
     RESULTS["screenshots"].append(f"{name}.png")
     check(f"screenshot {name}.png taken from the host", ok)
@@ -233,6 +242,7 @@ def steps():
     info_area(window)
     yield 0.5
     events = Events(window)
+    EVENTS.append(events)
     seen = [len(reports(window).splitlines())]
     area, region, sidebar = view3d(window)
     space = area.spaces.active
