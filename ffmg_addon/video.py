@@ -13,6 +13,15 @@ import numpy as np
 MOTION_DONE = 0.995
 
 
+def point_radius(points) -> float:
+    """A sphere radius for showing a cloud's points: a third of their median nearest-neighbour
+    spacing (so neighbours do not touch), 0.01 for fewer than two points."""
+    from .geometry.distance import median_spacing
+
+    spacing = median_spacing(points)
+    return max(spacing / 3.0, 1e-6) if spacing > 0 else 0.01
+
+
 def frame_plan(volume, frames: int, hold: int = 0, lead: int | None = None, done: float = MOTION_DONE) -> np.ndarray:
     """The iteration each video frame shows, spending the time where the foil moves.
 

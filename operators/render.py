@@ -39,8 +39,7 @@ from bpy_extras.io_utils import ExportHelper
 from mathutils import Matrix
 
 from ..blender_io import foil_material, material, world_vertices
-from ..ffmg_addon.geometry import median_spacing
-from ..ffmg_addon.video import frame_plan, view_frame
+from ..ffmg_addon.video import frame_plan, point_radius, view_frame
 from . import compat, frames
 from .store import CLOUD_KEY, FoilRecord, is_foil
 
@@ -50,12 +49,6 @@ HELPERS = "FFMG Render (temporary)"
 # Scripts may follow a render: each listener is called with (frames done, frames in all).
 progress_listeners = []
 FILM_ALPHA = 0.55
-
-
-def point_radius(points: np.ndarray) -> float:
-    """A sphere radius for showing the cloud: a third of the median nearest-neighbour spacing."""
-    spacing = median_spacing(points)
-    return max(spacing / 3.0, 1e-6) if spacing > 0 else 0.01
 
 
 def _points_node_group(radius: float):
