@@ -257,7 +257,11 @@ def _configure(scene, engine: str, samples: int):
 def _stamp(render, text: str):
     render.use_stamp = True
     for name in SceneState.RENDER:
-        if name.startswith("use_stamp_") and name not in ("use_stamp_note", "use_stamp_labels"):
+        if (
+            name.startswith("use_stamp_")
+            and name not in ("use_stamp_note", "use_stamp_labels")
+            and hasattr(render, name)
+        ):
             setattr(render, name, False)
     render.use_stamp_labels = False
     render.use_stamp_note = True
