@@ -312,7 +312,8 @@ class _FoilModal:
     _preview_obj = None
 
     def _preview(self, context):
-        """Show the running foil as a wireframe object (removed when the run ends)."""
+        """Show the running foil in the foil's translucent blue (an object removed when the run ends;
+        drawn solid, not as a wireframe, whose thousands of black edges hid the cloud)."""
         state = self._run.state
         x = state.to_cloud().astype(np.float32)
         obj = self._preview_obj
@@ -321,10 +322,11 @@ class _FoilModal:
             obj.data.update()
             return
         mesh = mesh_from_arrays(PREVIEW_NAME, x, state.faces)
+        mesh.materials.append(foil_material())
         if obj is None or obj.name not in bpy.data.objects:
             obj = bpy.data.objects.new(PREVIEW_NAME, mesh)
-            obj.display_type = "WIRE"
             obj.hide_render = True
+            obj.hide_select = True
             (getattr(context, "collection", None) or context.scene.collection).objects.link(obj)
             self._preview_obj = obj
         else:  # contact refinement added vertices
