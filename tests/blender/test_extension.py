@@ -194,3 +194,14 @@ def test_panels_fail_loudly_on_a_missing_operator_or_property(extension):
         common.draw_operator(Layout([]), "ffmg.no_such_operator")
     with pytest.raises(AttributeError, match="no_such_setting"):
         common.draw_props(Layout([]), bpy.context.scene.ffmg, ("ray_count", "no_such_setting"))
+
+
+def test_the_mirror_box_reads_row_by_row(clean_scene):
+    """Each name is followed by its own value (issue 16: a grid filled column by column read
+    "Radius of curvature | 1.5", "2 | Paraxial focus")."""
+    from layout import draw, labels
+
+    assert bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=2.0, aperture=1.5) == {"FINISHED"}
+    drawn = labels(draw(bpy.types.FFMG_PT_mirror))
+    start = drawn.index("Radius R")
+    assert drawn[start : start + 6] == ["Radius R", "2", "Aperture D", "1.5", "Paraxial focus", "1"]
