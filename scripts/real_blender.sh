@@ -42,7 +42,7 @@ trap cleanup EXIT
 IN=/tmp/$(basename "$WORK")
 mkdir -p "$WORK/repo" "$WORK/home" "$WORK/tmp"
 tar -C "$REPO" --exclude=__pycache__ --exclude='*.pyc' -cf - \
-	pyproject.toml __init__.py blender_manifest.toml settings.py blender_io.py ffmg_addon operators panels tests |
+	pyproject.toml README.md __init__.py blender_manifest.toml settings.py blender_io.py ffmg_addon operators panels tests |
 	tar -C "$WORK/repo" -xf -
 cp "$ZIP" "$WORK/$(basename "$ZIP")"
 ZIP_IN=$IN/$(basename "$ZIP")
