@@ -2,7 +2,8 @@
 #   make demo    the paper's experiment, headless, into out/
 #   make test    lint, core tests, Blender tests from source and from the installed zip
 #   make dist    per-platform extension zips in dist/
-# Both create .venv (Python 3.11 with the bpy module) when it is missing.
+#   make test-ui Debian's Blender 4.3 in a real window (Xvfb), driven by simulated events (root)
+# Both create .venv (Python 3.11 with the bpy module, the extension importable as ffmg) when it is missing.
 
 PYTHON ?= python3.11
 VENV := .venv
