@@ -104,8 +104,11 @@ def measure(vertices, faces, points, hull: dict | None = None, intersections: bo
         return {"dist_mean": d["mean"] / diag, "dist_max": d["max"] / diag, "dist_area_mean": d["area_mean"] / diag}
 
     def inter():
-        n = int(len(geometry.self_intersections(v, f)))
-        d = {"self_intersections": n, "folds": int(len(geometry.adjacent_intersections(v, f)))}
+        # every pair that meets where it should not (sharing a vertex or not); folds are the
+        # share of them whose faces have a vertex or an edge in common
+        folds = int(len(geometry.adjacent_intersections(v, f)))
+        n = int(len(geometry.self_intersections(v, f))) + folds
+        d = {"self_intersections": n, "folds": folds}
         if n:
             # The default test counts near-zero signed volumes (relative 1e-12) as zero, so sliver
             # faces can read as touching; the count with exact signs tells real crossings apart.

@@ -20,7 +20,7 @@ from bpy.props import IntProperty, StringProperty
 
 from ..blender_io import foil_material, mesh_from_arrays, world_vertices
 from ..ffmg_addon.foil import FoilError, initial_stats, start, step
-from ..ffmg_addon.geometry import enclosed, self_intersections
+from ..ffmg_addon.geometry import crossing_face_pairs, enclosed
 from ..ffmg_addon.history import stitch_history, stitch_tests
 from ..settings import foil_params
 from . import compat, frames
@@ -202,7 +202,7 @@ class FoilRun:
         inside = enclosed(final, self.state.faces, self.points)
         foil_obj["ffmg_iterations"] = int(self.state.iteration)
         foil_obj["ffmg_enclosed_fraction"] = float(inside.mean())
-        foil_obj["ffmg_self_intersections"] = int(len(self_intersections(final, self.state.faces)))
+        foil_obj["ffmg_self_intersections"] = int(len(crossing_face_pairs(final, self.state.faces)))
         self.timings = {"keying": t1 - t0, "state": t2 - t1, "checks": time.perf_counter() - t2}
         foil_obj["ffmg_converged"] = bool(self.state.converged)
         context.scene.frame_end = self.frame_start + self.state.iteration

@@ -475,6 +475,21 @@ def adjacent_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
     return pairs[hit]
 
 
+def crossing_face_pairs(vertices, faces, eps: float = 1e-12, index: FaceIndex | None = None) -> np.ndarray:
+    """Every pair of faces (K×2, i < j, sorted) that meet where they should not: two faces of a
+    surface may share an edge or a vertex and nothing more. The union of ``self_intersections``
+    (pairs sharing no vertex that meet) and ``adjacent_intersections`` (pairs sharing vertices
+    that also meet beyond them): a surface is free of self-intersections when this is empty."""
+    v = index.vertices if index is not None else np.asarray(vertices, dtype=float)
+    f = index.faces if index is not None else _faces(faces)
+    pairs = np.concatenate([self_intersections(v, f, eps, index=index), adjacent_intersections(v, f, eps)])
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64)
+    n = np.int64(len(f))
+    key = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    return np.stack([key // n, key % n], axis=1).astype(np.int64)
+
+
 def brute_force_intersections(vertices, faces, eps: float = 1e-12) -> np.ndarray:
     """Reference for tests: every pair of faces sharing no vertex, tested exactly (O(F²))."""
     f = _faces(faces)

@@ -46,8 +46,9 @@ def validate_surface(vertices, faces, points, on_surface_tol: float | None = Non
     """Step 5 in one call. Returns a dict:
 
     ``enclosed_fraction``, ``n_outside``, ``outside`` (indices of points not enclosed),
-    ``closed_manifold``, ``oriented``, ``self_intersections`` (count of intersecting face
-    pairs sharing no vertex), ``folds`` (pairs sharing vertices that meet elsewhere too, see
+    ``closed_manifold``, ``oriented``, ``self_intersections`` (count of face pairs that meet
+    where they should not: anywhere for pairs sharing no vertex, beyond their shared edge or
+    vertex for the others), ``folds`` (how many of those share a vertex or an edge, see
     ``adjacent_intersections``), ``volume`` (signed), ``area``; with ``distances`` also
     ``surface_to_cloud_mean`` and ``surface_to_cloud_max``.
     """
@@ -57,14 +58,16 @@ def validate_surface(vertices, faces, points, on_surface_tol: float | None = Non
     index = FaceIndex(v, f)
     inside = enclosed(v, f, points, on_surface_tol, index=index)
     outside = np.flatnonzero(~inside)
+    n_apart = int(len(self_intersections(v, f, index=index))) if len(f) else 0
+    n_folds = int(len(adjacent_intersections(v, f)))
     rep = {
         "enclosed_fraction": float(inside.mean()) if len(points) else 1.0,
         "n_outside": int(len(outside)),
         "outside": outside,
         "closed_manifold": bool(is_closed_manifold(f)),
         "oriented": bool(is_consistently_oriented(f)),
-        "self_intersections": int(len(self_intersections(v, f, index=index))) if len(f) else 0,
-        "folds": int(len(adjacent_intersections(v, f))),
+        "self_intersections": n_apart + n_folds,
+        "folds": n_folds,
         "volume": volume(v, f),
         "area": area(v, f),
     }

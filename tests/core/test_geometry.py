@@ -935,3 +935,22 @@ def test_sliver_mesh_counts_agree_with_exact_signs():
     assert len(got) == expect
     np.testing.assert_array_equal(got, brute_force_intersections(v, f, eps=0.0))
     np.testing.assert_array_equal(self_intersections(v, f), got)
+
+
+def test_faces_sharing_a_vertex_that_cross_beyond_it_are_a_self_intersection():
+    # A = (s, a1, a2) = (0,0,0), (1,0,0), (0.5,1,0) in the plane z = 0; B = (s, b1, b2) with
+    # b1 = (0.4, 0.25, -1), b2 = (0.6, 0.25, 1): the edge b1–b2 crosses z = 0 at (0.5, 0.25),
+    # inside A (y > 0, y < 2x, y < 2(1 - x)), so the two faces cross far from s.
+    s = [0.0, 0.0, 0.0]
+    v = np.array([s, [1.0, 0.0, 0.0], [0.5, 1.0, 0.0], [0.4, 0.25, -1.0], [0.6, 0.25, 1.0]])
+    f = np.array([[0, 1, 2], [0, 3, 4]])
+    assert len(self_intersections(v, f)) == 0  # sharing a vertex, they are not "apart"
+    rep = validate_surface(v, f, v[:1])
+    assert rep["self_intersections"] == 1 and rep["folds"] == 1
+    # B meets the plane z = 0 along s + u·(b1 + b2), u in [0, 1/2]; moved to x < 0 that segment
+    # leaves s away from A (whose corner at s spans directions between (1, 0) and (0.5, 1)):
+    # they meet only at s.
+    v2 = v.copy()
+    v2[3:, 0] -= 1.0
+    rep2 = validate_surface(v2, f, v2[:1])
+    assert rep2["self_intersections"] == 0 and rep2["folds"] == 0
