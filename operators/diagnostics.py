@@ -32,7 +32,9 @@ def write_csv(record: FoilRecord, filepath: str) -> tuple[str, str]:
         out = csv.writer(fh)
         out.writerow(["iteration", "frame", *HISTORY_FIELDS])
         for i in range(k):
-            out.writerow([i, record.frame_start + i, *(repr(float(hist[n][i])) for n in HISTORY_FIELDS)])
+            out.writerow(
+                [i, record.frame_start + i, *(repr(float(hist[n][i])) if n in hist else "nan" for n in HISTORY_FIELDS)]
+            )
     path2 = forces_path(filepath)
     tests = record.tests
     with open(path2, "w", newline="") as fh:

@@ -39,6 +39,8 @@ EVAL_TIME = "eval_time"
 CURVE_PROPERTIES = {
     "volume": "ffmg_volume",
     "area": "ffmg_area",
+    "min_angle": "ffmg_min_angle",
+    "max_point_distance": "ffmg_max_point_distance",
     "mean_nn_distance": "ffmg_mean_nn_distance",
     "max_displacement": "ffmg_max_displacement",
     "n_fixed": "ffmg_fixed_vertices",

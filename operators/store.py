@@ -29,6 +29,8 @@ CLOUD_KEY = "ffmg_cloud"  # the cloud object (an ID pointer property, visible to
 HISTORY_FIELDS = (
     "volume",
     "area",
+    "min_angle",
+    "max_point_distance",
     "mean_nn_distance",
     "max_displacement",
     "n_fixed",

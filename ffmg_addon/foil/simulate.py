@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry.topology import Topology
 from ..params import validate
-from . import collision, forces, implicit, mesh, star
+from . import collision, forces, implicit, mesh, selfguard, star
 from .mesh import FoilError
 from .params import FoilParams
 
@@ -190,6 +191,8 @@ class _Work:
         self.pair_radius = self.choose_pair_radius(state, params)
         self.local_centres = None
         self.local_age = 0
+        self.star_topology = None  # general guard: the Topology its star test runs on
+        self.cloud_tree = None  # the points in the cloud's coordinates (the history's distances)
         self.star = None  # a star.StarGuard when the star guard runs
         self.snap_reach = None  # star guard: per vertex, a lower bound of its distance to a free point
         self.unclaimed_tree = None  # star guard: (cKDTree, point ids) of the points not yet claimed
@@ -305,6 +308,16 @@ class _Work:
         return mob
 
 
+def _smallest_angle(a, b, c, cross) -> float:
+    """The smallest corner angle over the faces (a, b, c), in degrees (0 for a degenerate face)."""
+    twice_area = np.sqrt(np.einsum("ij,ij->i", cross, cross))
+    best = np.inf
+    for p, q, r in ((a, b, c), (b, c, a), (c, a, b)):  # the angle at p, from atan2(|u×v|, u·v)
+        dot = np.einsum("ij,ij->i", q - p, r - p)
+        best = min(best, float(np.arctan2(twice_area, dot).min()) if len(dot) else np.inf)
+    return float(np.degrees(best)) if np.isfinite(best) else 0.0
+
+
 def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra: dict) -> dict:
     f = state.faces
     a, b, c = (np.take(y, f[:, k], axis=0) for k in range(3))  # rows by take: 3-4× faster than y[i]
@@ -315,9 +328,16 @@ def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra:
     de = np.take(y, e[:, 1], axis=0) - np.take(y, e[:, 0], axis=0)
     length = np.sqrt(np.einsum("ij,ij->i", de, de))
     nn = np.minimum.reduceat(length[work.ve], work.ve_ptr[:-1])  # every vertex has edges
+    # the smallest corner angle (the foil's worst triangle) and the farthest a vertex is from
+    # the cloud (a sheet bridging far from every point), so Blender can key them as curves
+    if work.cloud_tree is None:  # y is in the cloud's coordinates, work.tree in normalised ones
+        work.cloud_tree = cKDTree(state.to_cloud(work.q))
+    far, _ = work.cloud_tree.query(y)
     s = {
         "volume": vol,
         "area": area,
+        "min_angle": _smallest_angle(a, b, c, cr),
+        "max_point_distance": float(far.max()) if len(far) else 0.0,
         "mean_nn_distance": float(nn.mean()),
         "max_displacement": float(max_disp),
         "n_fixed": int(state.fixed.sum()),
@@ -659,6 +679,8 @@ def _iterate(state: FoilState, work: _Work, params: FoilParams) -> dict:
         d[:] = 0.0
         rel, flagged = _guard_pairs(state, work, d)
         rho2 = np.zeros(len(f))
+    # ---- guard 3 (stars): faces sharing a vertex or an edge may meet only there
+    _hold_folding_stars(state, work, d)
     disp = np.sqrt(np.einsum("ij,ij->i", d, d))
     x += d
     spend = disp[f].max(axis=1)
@@ -1330,6 +1352,38 @@ def _csr_slots(ptr: np.ndarray, verts: np.ndarray) -> np.ndarray:
     return np.arange(total) + offs
 
 
+def _topology(state: FoilState, work: _Work) -> Topology:
+    """The foil's topology, rebuilt when its faces have changed (refinement, flips)."""
+    cached = work.star_topology
+    if cached is None or cached.faces.shape != state.faces.shape or not np.array_equal(cached.faces, state.faces):
+        cached = work.star_topology = Topology(state.faces, len(state.vertices))
+    return cached
+
+
+def _hold_folding_stars(state: FoilState, work: _Work, d: np.ndarray, rounds: int = 8) -> None:
+    """Hold back (in place, d = 0) the moving vertices around every star of faces that the move
+    d would make cross itself (``selfguard.star_failures``: faces sharing a vertex or an edge
+    meeting beyond it), until none does. Holding only removes motion and the state before the
+    move is embedded, so this ends, at worst with the whole move dropped."""
+    x = state.vertices
+    topo = _topology(state, work)
+    for _ in range(rounds):
+        moving = d.any(axis=1)
+        if not moving.any():
+            return
+        around = topo.spread_to_neighbours(moving.astype(float)) > 0
+        y = x + d
+        f = topo.faces
+        cross = np.cross(y[f[:, 1]] - y[f[:, 0]], y[f[:, 2]] - y[f[:, 0]])
+        failing = selfguard.star_failures(y, topo, cross, np.flatnonzero(around))
+        if len(failing) == 0:
+            return
+        bad = np.zeros(len(x), dtype=bool)
+        bad[failing] = True
+        d[(topo.spread_to_neighbours(bad.astype(float)) > 0) & moving] = 0.0
+    d[:] = 0.0
+
+
 def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarray) -> np.ndarray:
     """Snap free vertices onto unclaimed cloud points within the snapping tolerance, only where
     the straight path is safe. Returns the snap displacement per vertex."""
@@ -1419,6 +1473,11 @@ def _snap(state: FoilState, work: _Work, params: FoilParams, unit_ref: np.ndarra
                 bf[work.pi[bad]] = True
                 bf[work.pj[bad]] = True
                 okv &= ~np.logical_or.reduceat(bf[fi], starts)
+        if okv.any():  # guard 3: the stars around the snapping vertices stay embedded
+            d_snap = np.zeros_like(x)
+            d_snap[v[okv]] = work.q[pt[okv]] - x[v[okv]]
+            _hold_folding_stars(state, work, d_snap)
+            okv &= d_snap[v].any(axis=1)
         if not okv.any():
             break
         sel = okv[owner]

@@ -155,10 +155,18 @@ def test_time_stepping_setting_reaches_the_core(extension, clean_scene):
 
 
 def test_history_curves_agree_with_mesh_volume(extension, run):
-    scene, _, foil, _ = run
+    scene, _, foil, world = run
     compat = _ops(extension, "compat")
     k_last = foil["ffmg_iterations"]
-    for prop in ("ffmg_volume", "ffmg_area", "ffmg_mean_nn_distance", "ffmg_max_displacement", "ffmg_fixed_vertices"):
+    for prop in (
+        "ffmg_volume",
+        "ffmg_area",
+        "ffmg_min_angle",
+        "ffmg_max_point_distance",
+        "ffmg_mean_nn_distance",
+        "ffmg_max_displacement",
+        "ffmg_fixed_vertices",
+    ):
         curve = compat.find_fcurve(foil, f'["{prop}"]')
         assert curve is not None, prop
         keys = compat.keys_of(curve)
@@ -174,6 +182,18 @@ def test_history_curves_agree_with_mesh_volume(extension, run):
         assert vol == pytest.approx(value, rel=1e-4), frame
         assert foil["ffmg_volume"] == pytest.approx(value, rel=1e-6)  # the curve drives the property
     assert keys[-1, 1] < keys[0, 1]  # the foil contracted
+    # the smallest corner angle and the farthest vertex from the cloud, from the mesh itself
+    scene.frame_set(int(keys[-1, 0]))
+    verts, _ = _evaluated(foil)
+    faces = _faces(foil.data)
+    a, b, c = (verts[faces[:, i]].astype(np.float64) for i in range(3))
+    angles = [
+        np.degrees(np.arctan2(np.linalg.norm(np.cross(q - p, r - p), axis=1), np.einsum("ij,ij->i", q - p, r - p)))
+        for p, q, r in ((a, b, c), (b, c, a), (c, a, b))
+    ]
+    assert foil["ffmg_min_angle"] == pytest.approx(float(np.min(angles)), abs=0.05)
+    far = np.sqrt(((verts[:, None, :] - world[None, :, :]) ** 2).sum(axis=2).min(axis=1)).max()
+    assert foil["ffmg_max_point_distance"] == pytest.approx(float(far), rel=1e-3, abs=1e-6)
 
 
 def test_save_reload_and_step(extension, run, tmp_path):
@@ -333,8 +353,10 @@ def test_validate_foil_agrees_with_independent_checks(extension, run):
     tree = BVHTree.FromPolygons(verts.tolist(), faces.tolist(), all_triangles=True, epsilon=0.0)
     pairs = [(i, j) for i, j in tree.overlap(tree) if i < j and not set(faces[i]) & set(faces[j])]
     assert len(pairs) > 0
+    # faces sharing a vertex or an edge count when they cross beyond it (the exact fold test)
+    folds = len(extension.core("geometry").adjacent_intersections(verts, faces))
     assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
-    assert foil["ffmg_self_intersections"] == len(pairs)
+    assert foil["ffmg_self_intersections"] == len(pairs) + folds
 
 
 def test_export_diagnostics(extension, run, tmp_path):

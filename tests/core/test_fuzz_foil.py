@@ -14,15 +14,20 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ffmg_addon.foil import FoilError, FoilParams, wrap
-from ffmg_addon.geometry import enclosed, is_closed_manifold, is_consistently_oriented, self_intersections
+from ffmg_addon.geometry import crossing_face_pairs, enclosed, is_closed_manifold, is_consistently_oriented
 
 FAST = FoilParams(subdivision_level=1, deformation_max_iterations=12)
 
 
-def _check(points, params=FAST):
+# Kinds of cloud that are plainly three-dimensional: the foil must wrap them, never refuse.
+MUST_WRAP = {"blob", "scaled", "clusters"}
+
+
+def _check(points, params=FAST, must_wrap=False):
     try:
         result = wrap(points, params)
     except FoilError as err:
+        assert not must_wrap, f"a plainly 3D cloud was refused: {err}"
         assert len(str(err)) > 10
         return None
     v, f = np.asarray(result.vertices), np.asarray(result.faces)
@@ -36,7 +41,7 @@ def _check(points, params=FAST):
     v, points = 2 * (v - lo) / span - 1, 2 * (points - lo) / span - 1
     assert is_closed_manifold(f), "the foil is not a closed 2-manifold"
     assert is_consistently_oriented(f), "the foil is not consistently oriented"
-    assert len(self_intersections(v, f)) == 0, "the foil intersects itself"
+    assert len(crossing_face_pairs(v, f)) == 0, "the foil intersects itself"
     inside = enclosed(v, f, points, on_surface_tol=1e-7)
     assert inside.all(), f"{(~inside).sum()} of {len(points)} points outside"
     return result
@@ -65,13 +70,14 @@ def clouds(draw):
         p = centres[rng.integers(0, 3, size=n)] + 0.05 * rng.normal(size=(n, 3))
     else:
         p = rng.normal(size=(draw(st.integers(1, 6)), 3))
-    return p
+    return kind, p
 
 
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(clouds())
-def test_random_and_degenerate_clouds_keep_the_guarantees_or_are_refused(points):
-    _check(points)
+def test_random_and_degenerate_clouds_keep_the_guarantees_or_are_refused(cloud):
+    kind, points = cloud
+    _check(points, must_wrap=kind in MUST_WRAP and len(points) >= 8)
 
 
 @pytest.mark.parametrize("bad", [np.zeros((0, 3)), np.zeros((3, 3)), np.full((10, 3), np.nan), np.ones((20, 3))])
