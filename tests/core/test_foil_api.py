@@ -77,7 +77,8 @@ def test_snapping_claims_each_point_once_and_fixes_vertices():
     res = wrap(_blob(2, 600), FoilParams(subdivision_level=2, deformation_max_iterations=60))
     st = res.state
     ids = st.point_id[st.fixed]
-    assert len(ids) > st.fixed[: st.initial_vertices].sum() * 0 + 10
+    # snapping fixed at least ten vertices beyond those fixed at the start (hull vertices on points)
+    assert st.fixed.sum() >= res.history["n_fixed"][0] + 10
     assert len(np.unique(ids)) == len(ids)
     # fixed vertices sit exactly on their points
     from ffmg_addon.foil.mesh import unique_points

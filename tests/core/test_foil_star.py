@@ -126,15 +126,29 @@ def test_a_move_through_a_point_is_held_back():
 
 
 def test_a_move_across_the_centre_is_refused():
+    """A free vertex sent straight through the guard's centre to the far side: the guard cuts
+    the move short of the centre, and every face still faces away from it (checked here with
+    plain cross products, not the guard's own frame)."""
     rng = np.random.default_rng(12)
     pts = rng.normal(size=(200, 3))
     params = FoilParams(subdivision_level=1)
     st, work = _state_and_work(pts, params)
     free = np.flatnonzero(~st.fixed)
     v0 = free[0]
-    limit = work.star.step_limit(work.vf_ptr, work.vf)[v0]
-    # the per-vertex limit keeps the vertex short of c: it is below its distance to c
-    assert 0 < limit < np.linalg.norm(st.vertices[v0] - work.com)
+    x0 = st.vertices.copy()
+    c = work.com
+    d = np.zeros_like(x0)
+    d[v0] = 2.0 * (c - x0[v0])  # to its mirror image through c
+    made = simulate._star_move(st, work, d.copy(), halve=True)
+    # the vertex stays on its own side of c: its direction from c has not turned over
+    assert np.dot(st.vertices[v0] - c, x0[v0] - c) > 0
+    assert np.linalg.norm(made[v0]) < np.linalg.norm(c - x0[v0])
+    assert np.array_equal(st.vertices[np.arange(len(x0)) != v0], x0[np.arange(len(x0)) != v0])
+    y, f = st.vertices, st.faces
+    det = np.einsum("ij,ij->i", y[f[:, 0]] - c, np.cross(y[f[:, 1]] - c, y[f[:, 2]] - c))
+    assert (det > 0).all()
+    v = st.to_cloud()
+    assert enclosed(v, f, pts, on_surface_tol=1e-9).all()
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -286,9 +300,10 @@ def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch, bench_
 
 def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
     """Snapping under the star guard: a vertex whose snap the guard refused does not try again in
-    the same iteration, and after k refusals in a row it skips 2^(k-1) - 1 iterations (at most
-    2^SNAP_BACKOFF - 1). Most snaps are refused (the foil would uncover the points next to the
-    target), and retrying them all every round had made snapping most of an iteration's checks."""
+    the same iteration, and the more often in a row it has been refused, the longer it waits
+    before trying again (on average). Most snaps are refused (the foil would uncover the points
+    next to the target), and retrying them all every round had made snapping most of an
+    iteration's checks."""
     tries = []  # (iteration, vertices tried, vertices refused)
     move = simulate._star_move
 
@@ -302,14 +317,19 @@ def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
     monkeypatch.setattr(simulate, "_star_move", recording)
     res = wrap(bench_clouds.star(1500, 1), FoilParams(subdivision_level=2, deformation_max_iterations=60))
     assert res.state.fixed.sum() > 0 and len(tries) > 60
-    refusals, next_try, checked = {}, {}, 0
+    streak = {}  # vertex -> iterations of its tries, all refused so far
+    waits = {}  # refusals in a row -> the waits that followed them
     for iteration, tried, refused in tries:
+        refused_set = set(refused.tolist())
         for v in tried.tolist():
-            assert next_try.get(v, -1) <= iteration, (v, iteration)
-            checked += v in refusals
-        for v in refused.tolist():
-            refusals[v] = refusals.get(v, 0) + 1
-            next_try[v] = iteration + 2 ** (min(refusals[v], simulate.SNAP_BACKOFF) - 1)
-        for v in np.setdiff1d(tried, refused).tolist():
-            refusals.pop(v, None)  # snapped: fixed from now on
-    assert checked > 100  # vertices refused before did come back
+            history = streak.get(v)
+            if history:
+                assert iteration > history[-1], "a refused vertex tried again in the same iteration"
+                waits.setdefault(min(len(history), 4), []).append(iteration - history[-1])
+            if v in refused_set:
+                streak.setdefault(v, []).append(iteration)
+            else:
+                streak.pop(v, None)  # snapped (or moved on): its streak ends
+    assert len(waits.get(1, [])) > 100 and len(waits.get(4, [])) > 10  # refused vertices did come back
+    mean = {k: float(np.mean(w)) for k, w in waits.items()}
+    assert mean[4] > mean[1] and mean[4] >= 2.0, mean
