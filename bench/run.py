@@ -42,6 +42,9 @@ for _p in (ROOT, HERE):
         sys.path.insert(0, _p)
 
 CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "disc", "blob"]
+# Clouds the tension foil (foil/tension.py, Python only for now) is measured on as well: it is
+# several times slower an iteration than the paper's foil, so not all of them fit the budget.
+TENSION_CLOUDS = ["focal_body", "star", "dumbbell", "blob"]
 CGAL_PIN = "bench/requirements.txt"
 
 
@@ -130,10 +133,22 @@ def _cgal_wrap(points, alpha_div: float):
     return v, f, {"seconds": t2 - t1, "convert_seconds": t1 - t0, "alpha": alpha, "iterations": None}
 
 
-def _ffmg_wrap(points, task, progress_path):
-    from ffmg_addon.foil import FoilParams, wrap
+def _ffmg_wrap(points, task, progress_path, membrane="EDGE_SPRINGS"):
+    """FFMG with the paper's edge springs (``foil.wrap``) or the tension foil (``foil.tension``)."""
+    if membrane == "TENSION":
+        from ffmg_addon.foil import tension
 
-    params = FoilParams(**(task.get("params") or {}))
+        params = tension.TensionParams(**(task.get("params") or {}))
+
+        def wrap(points, params, on_iteration):
+            return tension.wrap(points, params, on_iteration=lambda k, v, f, stats: on_iteration(k, v, stats))
+
+        max_iterations = params.max_iterations
+    else:
+        from ffmg_addon.foil import FoilParams, wrap
+
+        params = FoilParams(**(task.get("params") or {}))
+        max_iterations = params.deformation_max_iterations
     budget = float(task.get("budget", 60.0))
     cap = task.get("max_iterations")
     stamps = []  # (k, time, vertices)
@@ -179,7 +194,7 @@ def _ffmg_wrap(points, task, progress_path):
         "start_seconds": d.get("start_seconds"),
         "iteration_seconds": it_s,
         "iterations": int(res.iterations),
-        "max_iterations": int(params.deformation_max_iterations),
+        "max_iterations": int(max_iterations),
         "stop_reason": reason,
         "vertex_iterations": d.get("vertex_iterations", 0),
         "vips": d.get("vertex_iterations", 0) / it_s if it_s > 0 else None,
@@ -211,6 +226,8 @@ def run_case(task: dict, progress_path: str) -> dict:
             v, f, info = _cgal_wrap(points, task.get("alpha_div", 20.0))
         elif method == "ffmg":
             v, f, info = _ffmg_wrap(points, task, progress_path)
+        elif method == "tension":
+            v, f, info = _ffmg_wrap(points, task, progress_path, membrane="TENSION")
         else:
             raise ValueError(method)
     except MemoryError as exc:
@@ -519,6 +536,10 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         # dumbbell's neck included: 1-2 s measured, ~6 s for the worst foils seen (exact
         # self-intersections with the octree broad phase; they took tens of seconds before it)
         plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0 if q else 15.0, budget=ffmg_budget)
+        if c in TENSION_CLOUDS:
+            plan.add(
+                "main", (c, "tension"), dict(base, method="tension"), overhead=4.0 if q else 15.0, budget=ffmg_budget
+            )
     if not a.no_optics:
         # (arguments, nominal seconds measured here): with bpy the script also times Blender's BVHTree and
         # the cast_rays operator; repeat 1 because its default of 3 takes ~80 s at 200k rays.
@@ -680,7 +701,12 @@ def main_table(results, clouds_done, descriptions) -> list[str]:
     )
     lines = [head, "|" + "---|" * 13]
     for c in clouds_done:
-        for m, label in (("hull", "convex hull"), ("cgal", "CGAL alpha wrap"), ("ffmg", "FFMG")):
+        for m, label in (
+            ("hull", "convex hull"),
+            ("cgal", "CGAL alpha wrap"),
+            ("ffmg", "FFMG"),
+            ("tension", "FFMG tension foil"),
+        ):
             r = results.get(("main", (c, m)))
             if r is None:
                 continue

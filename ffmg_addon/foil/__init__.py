@@ -2,6 +2,9 @@
 
 ``wrap(points, params)`` runs everything; ``start`` / ``step`` with a ``FoilState`` let a caller
 (Blender's modal operator) drive the run iteration by iteration and resume it after a reload.
+
+``tension`` (``from ffmg_addon.foil import tension``) is a second membrane model, a soap film
+remeshed as it moves; Python only for now (see its docstring and the README).
 """
 
 from .mesh import FoilError

@@ -1,0 +1,175 @@
+"""The tension foil (``ffmg_addon.foil.tension``) and the pieces it is built from, against
+truth computed here: Young–Laplace for a free film, finite differences of area and volume,
+brute-force adjacency, and the three promises checked with the geometry package's winding
+numbers and exact triangle tests (not the foil's own guards) at every iteration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull, Delaunay
+
+from ffmg_addon.foil import FoilError, mesh, tension
+from ffmg_addon.foil.hull_mesh import mesh_hull
+from ffmg_addon.foil.membrane import FaceFrame, forces
+from ffmg_addon.geometry import (
+    area,
+    corner_angles,
+    crossing_face_pairs,
+    enclosed,
+    is_closed_manifold,
+    is_consistently_oriented,
+    volume,
+)
+from ffmg_addon.geometry.topology import Topology
+
+
+def _sphere(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    h = ConvexHull(p)
+    f = h.simplices.copy()
+    c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    flip = np.einsum("ij,ij->i", c, p[f[:, 0]]) < 0
+    f[flip] = f[flip][:, ::-1]
+    return p, f
+
+
+# --------------------------------------------------------------------------- membrane
+
+
+def test_pressure_and_tension_forces_are_the_volume_and_area_gradients():
+    """force = p·∂V − γ·(∂A · n̂) n̂, checked against central differences of the geometry
+    package's volume and area."""
+    x, f = _sphere(80, seed=3)
+    x = x * np.array([1.0, 0.8, 0.6])  # an ellipsoid: no symmetry to hide a sign
+    p, gamma = 0.7, 0.3
+    frame = FaceFrame(x, f)
+    force, _varea, normal = forces(x, f, frame, p, gamma)
+    h = 1e-6
+    for v in (0, 17, 42):
+        dV, dA = np.zeros(3), np.zeros(3)
+        for k in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[v, k] += h
+            xm[v, k] -= h
+            dV[k] = (volume(xp, f) - volume(xm, f)) / (2 * h)
+            dA[k] = (area(xp, f) - area(xm, f)) / (2 * h)
+        expected = p * dV - gamma * np.dot(dA, normal[v]) * normal[v]
+        assert np.allclose(force[v], expected, rtol=1e-5, atol=1e-8)
+
+
+def test_a_free_film_under_pressure_is_a_young_laplace_cap():
+    """A flat disc of film (radius a, rim held) under pressure p and tension γ bulges into a
+    spherical cap of radius R = 2γ/p: its centre rises by R − √(R² − a²)."""
+    a, p, gamma = 1.0, 1.0, 1.0
+    ring = 48
+    t = 2 * np.pi * np.arange(ring) / ring
+    rim = np.stack([np.cos(t), np.sin(t)], axis=1)
+    g = np.arange(-1, 1.0001, 0.07)
+    gx, gy = np.meshgrid(g, g)
+    inner = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    inner = inner[np.linalg.norm(inner, axis=1) < 0.95]
+    xy = np.concatenate([rim, inner])
+    tri = Delaunay(xy).simplices
+    x = np.column_stack([xy, np.zeros(len(xy))])
+    c = np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]])
+    tri[c[:, 2] < 0] = tri[c[:, 2] < 0][:, ::-1]  # normals up: pressure pushes up
+    free = np.arange(len(x)) >= ring
+    for _ in range(3000):  # explicit gradient flow; Δt below the stability bound ~ spacing²/4γ
+        frame = FaceFrame(x, tri)
+        force, varea, _n = forces(x, tri, frame, p, gamma)
+        x[free] += 0.001 * force[free] / varea[free, None]
+    R = 2 * gamma / p
+    expected = R - np.sqrt(R**2 - a**2)
+    centre = np.argmin(np.linalg.norm(x[:, :2], axis=1))
+    assert x[centre, 2] == pytest.approx(expected, rel=0.01)
+    # and the film is a sphere of radius R: every free vertex at distance R from its centre
+    sphere_centre = np.array([0.0, 0.0, expected - R])
+    assert np.allclose(np.linalg.norm(x[free] - sphere_centre, axis=1), R, rtol=0.002)
+
+
+# --------------------------------------------------------------------------- the starting mesh
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_meshed_hull_is_the_hull_with_even_edges(seed):
+    """The surface is the same (same volume, every new vertex on it), the edges are even."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(300, 3)) * [1.0, 0.6, 0.3]
+    x, f, _pid, _flat = mesh.initial_hull(p, inflate=0.0)
+    assert volume(x, f) == pytest.approx(ConvexHull(p).volume, rel=1e-3)
+    target = 0.1
+    y, g = mesh_hull(x, f, target)
+    assert is_closed_manifold(g) and is_consistently_oriented(g)
+    assert volume(y, g) == pytest.approx(volume(x, f), rel=1e-9)
+    assert area(y, g) == pytest.approx(area(x, f), rel=1e-9)
+    assert len(crossing_face_pairs(y, g)) == 0
+    t = Topology(g, len(y))
+    length = np.linalg.norm(y[t.edges[:, 1]] - y[t.edges[:, 0]], axis=1)
+    assert np.median(length) == pytest.approx(target, rel=0.3)
+    assert length.max() < 2.0 * target
+    assert np.quantile(np.degrees(corner_angles(y, g).min(axis=1)), 0.01) > 15.0
+
+
+# --------------------------------------------------------------------------- the foil
+
+
+def _promises(points, v, f):
+    assert is_closed_manifold(f) and is_consistently_oriented(f), "not a closed oriented 2-manifold"
+    assert len(crossing_face_pairs(v, f)) == 0, "the foil meets itself"
+    diag = np.linalg.norm(points.max(axis=0) - points.min(axis=0))
+    inside = enclosed(v, f, points, on_surface_tol=1e-9 * diag)
+    assert inside.all(), f"{(~inside).sum()} points outside"
+
+
+COARSE = dict(edge_length=1 / 25, max_iterations=40)
+
+
+@pytest.mark.parametrize("cloud", ["blob", "star", "cup"])
+def test_the_tension_foil_keeps_its_promises_at_every_iteration(cloud, bench_clouds):
+    points = bench_clouds.CLOUDS[cloud](400, 1)
+    seen = []
+
+    def check(k, v, f, stats):
+        _promises(points, v, f)
+        seen.append(k)
+
+    res = tension.wrap(points, tension.TensionParams(**COARSE), on_iteration=check)
+    assert seen == list(range(res.iterations + 1)) and res.iterations > 0
+    for key in ("area", "volume", "min_angle", "max_vertex_distance", "n_faces"):
+        assert len(res.history[key]) == res.iterations + 1
+
+
+def test_the_tension_foil_contracts_onto_a_star(bench_clouds):
+    """Six thin arms: the hull is mostly empty space. The foil must end well inside it, with a
+    fraction of its area, and its area must fall as it contracts."""
+    points = bench_clouds.star(600, 2)
+    res = tension.wrap(points, tension.TensionParams(edge_length=1 / 30, max_iterations=60))
+    h = ConvexHull(points)
+    assert volume(res.vertices, res.faces) < 0.25 * h.volume
+    assert area(res.vertices, res.faces) < 0.7 * h.area
+    a = res.history["area"]
+    assert a[-1] < 0.7 * a[0]
+    _promises(points, res.vertices, res.faces)
+
+
+def test_the_callback_stops_the_run():
+    points = np.random.default_rng(4).normal(size=(200, 3))
+    res = tension.wrap(points, tension.TensionParams(**COARSE), on_iteration=lambda k, v, f, s: k < 3)
+    assert res.stopped and res.iterations == 3
+
+
+@pytest.mark.parametrize("bad", [np.zeros((0, 3)), np.full((10, 3), np.nan), np.ones((20, 3))])
+def test_impossible_clouds_are_refused(bad):
+    with pytest.raises(FoilError):
+        tension.wrap(bad, tension.TensionParams(**COARSE))
+
+
+def test_absurd_settings_are_refused():
+    points = np.random.default_rng(5).normal(size=(50, 3))
+    with pytest.raises(FoilError, match="edge_length"):
+        tension.wrap(points, tension.TensionParams(edge_length=-1.0))
+    with pytest.raises(FoilError, match="curvature_radius"):
+        tension.wrap(points, tension.TensionParams(curvature_radius=float("nan")))
