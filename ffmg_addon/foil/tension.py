@@ -330,14 +330,23 @@ def iterate(state, work, params):
     # neighbours run on at full speed, making tents and folds). So Δt is shortened until the
     # pressure's own move is m_tol, and the cap trims only the few vertices tension moves faster.
     dt = DT if p == 0 else min(DT, m_tol / abs(p))
-    d = work.stepper.step(force, c, kappa, dt, np.ones(nv, dtype=bool))
+    relax = params.relax * membrane.relaxation(x, f, frame, normal, varea) if params.relax > 0 else 0.0
+    free = np.ones(nv, dtype=bool)
+    for _pass in range(2):
+        d = work.stepper.step(force, c, kappa, dt, free) + relax
+        d = _cap(d, m_tol)
+        m = work.face_moves(d)
+        work.points.rebuild(x, f, work.points.expired(m))
+        held_back = work.points.hold_back(x, f, d, m, normal)
+        # Vertices a point holds back are held in the solve too, so their neighbours move as
+        # a film anchored there, not as if the anchor had moved on (that makes kinks, and the
+        # kinks crumple the foil over the next iterations).
+        cut = np.einsum("ij,ij->i", d - held_back, d - held_back) > 0.0625 * np.einsum("ij,ij->i", d, d)
+        if _pass == 1 or not cut.any():
+            d = held_back
+            break
+        free = ~cut
     state.guess = work.stepper.last
-    if params.relax > 0:
-        d = d + params.relax * membrane.relaxation(x, f, frame, normal, varea)
-    d = _cap(d, m_tol)
-    m = work.face_moves(d)
-    work.points.rebuild(x, f, work.points.expired(m))
-    d = work.points.hold_back(x, f, d, m, normal)
     d = _guarded_move(state, work, d, frame)
     s = np.sqrt(np.einsum("ij,ij->i", d, d))
     max_disp = float(s.max()) if nv else 0.0
