@@ -55,7 +55,27 @@ def triangle_angle_stats(vertices, faces) -> dict:
     if len(f) == 0:
         return {"min_angle": float("nan"), "sliver_fraction": float("nan")}
     a = np.degrees(geometry.corner_angles(vertices, f).min(axis=1))
-    return {"min_angle": float(a.min()), "sliver_fraction": float((a < 10.0).mean())}
+    return {
+        "min_angle": float(a.min()),
+        "angle_p01": float(np.quantile(a, 0.01)),
+        "sliver_fraction": float((a < 10.0).mean()),
+    }
+
+
+def shape_stats(vertices, faces) -> dict:
+    """Pleats and holes: the fraction of edges whose two faces' normals differ by more than 150°
+    (a fold nearly flat onto itself), and the genus of the closed surface."""
+    from ffmg_addon.geometry.topology import Topology
+
+    v = np.asarray(vertices, float)
+    t = Topology(faces, len(v))
+    if not t.manifold:
+        return {"pleat_fraction": float("nan"), "genus": None}
+    f = t.faces
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    cos = np.einsum("ij,ij->i", n[t.edge_faces[:, 0]], n[t.edge_faces[:, 1]])
+    return {"pleat_fraction": float((cos < np.cos(np.radians(150.0))).mean()), "genus": int(t.genus())}
 
 
 def _timed(out: dict, key: str, fn):
@@ -120,6 +140,7 @@ def measure(vertices, faces, points, hull: dict | None = None, intersections: bo
     _timed(out, "size", size)
     _timed(out, "distance", distance)
     _timed(out, "angles", lambda: triangle_angle_stats(v, f))
+    _timed(out, "shape", lambda: shape_stats(v, f))
     if intersections:
         _timed(out, "intersections", inter)
     return out

@@ -44,7 +44,15 @@ for _p in (ROOT, HERE):
 CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "disc", "blob"]
 # Clouds the tension foil (foil/tension.py, Python only for now) is measured on as well: it is
 # several times slower an iteration than the paper's foil, so not all of them fit the budget.
-TENSION_CLOUDS = ["focal_body", "star", "dumbbell", "blob"]
+TENSION_CLOUDS = ["focal_body", "star", "cup", "dumbbell", "torus", "blob"]
+
+
+def tension_budget(quick: bool) -> float:
+    """Seconds per tension-foil wrap: its 200 iterations at 1–2 s each (the global budget grows by
+    these, so the rest of the benchmark keeps its time)."""
+    return 8.0 if quick else 300.0
+
+
 CGAL_PIN = "bench/requirements.txt"
 
 
@@ -538,7 +546,11 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
         plan.add("main", (c, "ffmg"), dict(base, method="ffmg"), overhead=4.0 if q else 15.0, budget=ffmg_budget)
         if c in TENSION_CLOUDS:
             plan.add(
-                "main", (c, "tension"), dict(base, method="tension"), overhead=4.0 if q else 15.0, budget=ffmg_budget
+                "main",
+                (c, "tension"),
+                dict(base, method="tension"),
+                overhead=4.0 if q else 15.0,
+                budget=tension_budget(q),
             )
     if not a.no_optics:
         # (arguments, nominal seconds measured here): with bpy the script also times Blender's BVHTree and
@@ -774,6 +786,49 @@ def goals_table(results, clouds_done) -> list[str]:
             f"| {yn(vol_ok)} ({_f(x.get('volume_over_hull'))} vs {_f(y.get('volume_over_hull'))}{partial}) "
             f"| {yn(vips >= 5e6 if vips else None)} ({_f(vips / 1e6 if vips else None, '{:.3f}')} M) |"
         )
+    return lines
+
+
+def quality_table(results, clouds_done) -> list[str]:
+    """Issue 14's goals, for each foil beside alpha wrap: volume, area and largest distance no
+    larger, 99% of triangles at 10° or more, under 0.5% of edges folded beyond 150°, alpha wrap's
+    genus, at most 20× its faces."""
+    lines = [
+        "| cloud | method | vol ≤ AW | area ≤ AW | max dist ≤ AW | 1% angle ≥ 10° | pleats < 0.5% | genus = AW "
+        "| faces ≤ 20× AW |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def yn(ok, text):
+        return f"{'yes' if ok else '**no**'} ({text})"
+
+    for c in clouds_done:
+        g = results.get(("main", (c, "cgal")))
+        y = g.get("metrics", {}) if g and g.get("ok") else None
+        for m, label in (("ffmg", "FFMG"), ("tension", "tension foil")):
+            r = results.get(("main", (c, m)))
+            if r is None or not r.get("ok") or y is None:
+                continue
+            x = r.get("metrics", {})
+            try:
+                row = [
+                    yn(
+                        x["volume_over_hull"] <= y["volume_over_hull"],
+                        f"{x['volume_over_hull']:.3f} vs {y['volume_over_hull']:.3f}",
+                    ),
+                    yn(
+                        x["area_over_hull"] <= y["area_over_hull"],
+                        f"{x['area_over_hull']:.3f} vs {y['area_over_hull']:.3f}",
+                    ),
+                    yn(x["dist_max"] <= y["dist_max"], f"{x['dist_max']:.4f} vs {y['dist_max']:.4f}"),
+                    yn(x["angle_p01"] >= 10.0, f"{x['angle_p01']:.1f}°"),
+                    yn(x["pleat_fraction"] < 0.005, f"{100 * x['pleat_fraction']:.2f}%"),
+                    yn(x["genus"] == y["genus"], f"{x['genus']} vs {y['genus']}"),
+                    yn(x["faces"] <= 20 * y["faces"], f"{x['faces']} vs {y['faces']}"),
+                ]
+            except (KeyError, TypeError):
+                continue
+            lines.append(f"| {c} | {label} | " + " | ".join(row) + " |")
     return lines
 
 
@@ -1013,6 +1068,12 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
         lines.append(f"- `{c}`: {desc}")
     lines += ["", "## Wraps", "", *main_table(results, clouds_done, clouds.DESCRIPTIONS), ""]
     lines += ["### Issue 4's goals, FFMG at the paper's defaults", "", *goals_table(results, clouds_done), ""]
+    lines += [
+        "### Issue 14's goals: each foil beside alpha wrap (alpha = diagonal/20)",
+        "",
+        *quality_table(results, clouds_done),
+        "",
+    ]
     sc = scale_tables(results, a.quick)
     if sc:
         lines += ["## Scaling", "", *sc]
@@ -1051,7 +1112,9 @@ def main(argv=None) -> int:
         print(msg, flush=True)
 
     load0 = os.getloadavg()
-    clock = Clock(a.budget or (110.0 if a.quick else 1320.0))
+    wanted = [c for c in CLOUD_ORDER if not a.clouds or c in a.clouds.split(",")]
+    extra = sum(tension_budget(a.quick) for c in wanted if c in TENSION_CLOUDS)
+    clock = Clock(a.budget or (110.0 if a.quick else 1320.0) + extra)
     cgal_ok, cgal_info = ensure_deps(log)
     log(f"cgal: {cgal_info}")
     info_lines = machine_info(cgal_info if cgal_ok else "unavailable")
