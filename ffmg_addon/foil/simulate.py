@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..geometry.topology import Topology
 from ..params import validate
-from . import collision, forces, implicit, mesh, selfguard, star
+from . import collision, edited, forces, implicit, mesh, selfguard, star
 from .mesh import FoilError
 from .params import FoilParams
 
@@ -352,12 +352,19 @@ def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra:
 # --------------------------------------------------------------------------- public API
 
 
-def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilState:
+def start(points, params: FoilParams | None = None, test_vertices=None, initial=None) -> FoilState:
     """Steps 1 and 2: normalise, take the convex hull (outward, hull vertices fixed on their
-    cloud points), refine it. Raises FoilError for clouds that cannot be wrapped."""
+    cloud points), refine it. Raises FoilError for clouds that cannot be wrapped.
+
+    ``initial``: (vertices V×3, triangles F×3) in the cloud's coordinates, a closed mesh around
+    the cloud to start from instead of the refined hull, used as it is (no subdivision; every
+    vertex free; its vertices on no face dropped, its faces turned outward). It must keep the
+    three promises: else ``edited.MeshRefused`` (a FoilError) says which and where."""
     params = FoilParams() if params is None else params
     _check_params(params)
     p, q, centre, half = _normalised_cloud(points)
+    if initial is not None:
+        return _start_on(p, q, centre, half, initial, params, test_vertices)
     x, faces, pid, flat = mesh.initial_hull(q, inflate=2.0 * params.snapping_tolerance)
     is_hull = pid >= 0
     nh = len(x)
@@ -377,10 +384,8 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
     x = x + np.where(fixed, 0.0, push)[:, None] * r / np.maximum(rn, 1e-300)[:, None]
     edges, _ = mesh.edge_topology(faces, len(x))
     rest = np.linalg.norm(x[edges[:, 1]] - x[edges[:, 0]], axis=1)
-    free = np.flatnonzero(~fixed)
     if test_vertices is None:
-        nt = min(params.test_vertex_count, len(free))
-        test_vertices = free[np.linspace(0, len(free) - 1, nt).round().astype(np.int64)] if nt else []
+        test_vertices = _spread_test_vertices(fixed, params)
     state = FoilState(
         vertices=x,
         faces=faces.astype(np.int64),
@@ -399,6 +404,90 @@ def start(points, params: FoilParams | None = None, test_vertices=None) -> FoilS
     if flat:
         state.warnings.append("The cloud is flat, nearly flat or nearly a line: it is wrapped as a thin closed slab")
     return state
+
+
+def _spread_test_vertices(fixed: np.ndarray, params: FoilParams) -> np.ndarray:
+    """The settings' number of test vertices, spread evenly over the free vertices."""
+    free = np.flatnonzero(~fixed)
+    nt = min(params.test_vertex_count, len(free))
+    return free[np.linspace(0, len(free) - 1, nt).round().astype(np.int64)] if nt else np.zeros(0, np.int64)
+
+
+def _start_on(p, q, centre, half, initial, params: FoilParams, test_vertices) -> FoilState:
+    """start() on a given closed mesh (cloud coordinates), checked against the cloud p."""
+    try:
+        v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(initial[1], dtype=np.int64).reshape(-1, 3)
+    except (TypeError, ValueError, IndexError) as exc:
+        raise FoilError(f"The start mesh must be (vertices V×3, triangles F×3) ({exc})") from None
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise FoilError("The start mesh's triangles name vertices it does not have")
+    v, f = edited.compact(v, f) if len(f) else (v, f)
+    if len(f) and np.isfinite(v).all():
+        f = edited.outward(v, f)
+    edited.require(v, f, p, "the start mesh")
+    x = (v - centre) / half
+    fixed = np.zeros(len(x), dtype=bool)
+    edges, _ = mesh.edge_topology(f, len(x))
+    return FoilState(
+        vertices=x,
+        faces=f,
+        fixed=fixed,
+        point_id=np.full(len(x), -1, dtype=np.int64),
+        rest=np.linalg.norm(x[edges[:, 1]] - x[edges[:, 0]], axis=1),
+        iteration=0,
+        ramp=0.0,
+        centre=centre,
+        half=half,
+        n_points=len(p),
+        initial_vertices=len(x),
+        test_vertices=np.asarray(
+            _spread_test_vertices(fixed, params) if test_vertices is None else test_vertices, dtype=np.int64
+        ),
+    )
+
+
+def continue_from(state: FoilState, points, vertices, faces) -> FoilState:
+    """The run ``state`` continued on an edited foil: ``vertices`` (V×3, cloud coordinates, as
+    Blender keeps them, float32) and ``triangles`` (F×3). A new state (``state`` is left as it
+    was) on the edited mesh, its vertices in that order, its faces turned outward, at the same
+    iteration and pressure; what the edit left in place keeps its state (see ``edited``). The
+    mesh must keep the three promises around ``points`` (the run's cloud), else
+    ``edited.MeshRefused`` says which and where."""
+    p, _, _, _ = _normalised_cloud(points, state)
+    if len(p) != state.n_points:
+        raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) and np.isfinite(v).all() and f.min() >= 0 and f.max() < len(v):
+        f = edited.outward(v, f)
+    same = edited.match_vertices(v, state.to_cloud()) if np.isfinite(v).all() else np.full(len(v), -1)
+    kept = same >= 0
+    x = (v - state.centre) / state.half
+    x[kept] = state.vertices[same[kept]]  # where the edit left a vertex, its exact position
+    new_index = np.full(len(state.vertices), -1, dtype=np.int64)
+    new_index[same[kept]] = np.flatnonzero(kept)
+    tests = new_index[state.test_vertices] if len(state.test_vertices) else np.zeros(0, np.int64)
+    fixed = np.zeros(len(x), dtype=bool)
+    fixed[kept] = state.fixed[same[kept]]
+    point_id = np.full(len(x), -1, dtype=np.int64)
+    point_id[kept] = state.point_id[same[kept]]
+    new = dataclasses.replace(
+        state,
+        vertices=x,
+        faces=f,
+        fixed=fixed,
+        point_id=point_id,
+        rest=np.zeros(0),
+        converged=False,
+        test_vertices=tests[tests >= 0],
+        warnings=list(state.warnings),
+        motion=edited.carried_motion(state.motion, same, len(state.vertices)),
+        _cache=None,
+    )
+    edited.require(new.to_cloud(), f, p, "the edited foil")
+    new.rest = edited.carried_rest(f, len(x), x, same, state.faces, len(state.vertices), state.rest)
+    return new
 
 
 def _work_for(state: FoilState, points, params: FoilParams) -> _Work:
@@ -1540,4 +1629,4 @@ def _stack_history(hist: list) -> dict:
     return out
 
 
-__all__ = ["FoilError", "FoilResult", "FoilState", "initial_stats", "start", "step", "wrap"]
+__all__ = ["FoilError", "FoilResult", "FoilState", "continue_from", "initial_stats", "start", "step", "wrap"]

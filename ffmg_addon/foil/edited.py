@@ -1,0 +1,256 @@
+"""A foil on a mesh it did not make: the user's edit of a foil, or a closed mesh to start from.
+
+Step Foil continues from the foil's mesh as it stands, and Run Foil can start from any closed
+mesh around the cloud. The guards keep the three promises only if the foil starts with them, so a
+given mesh is checked first (``check_mesh``: every cloud point inside or on it by generalized
+winding number, a closed consistently oriented 2-manifold with every vertex on a face and no face
+without area, no two faces that share no vertex intersecting) and refused with ``MeshRefused``,
+whose message says which promise fails and where.
+
+``carry_over`` maps a stored run onto an edited mesh: a vertex that is where a stored vertex was
+is that vertex, and keeps its state (snapped onto its point, fixed, its motion); a vertex the edit
+moved or made starts free, at rest. An edge keeps its rest length when it joins two kept vertices
+that an edge joined before; an edge the edit made or moved starts at its edited length.
+
+Arrays in, arrays out; the state itself is built in ``simulate``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import closest_points_on_mesh, enclosed, manifold_report, self_intersections
+from ..geometry.mesh import edge_face_counts, is_consistently_oriented
+from .mesh import FoilError, edge_topology
+
+# "On the surface" for a mesh that came through Blender: within this fraction of the largest
+# coordinate (about eight float32 ulps), as Validate Foil counts it. Points the foil snapped
+# onto are its vertices up to that rounding.
+ON_SURFACE_REL = 1e-6
+# A stored vertex is the edited mesh's vertex when they are within this fraction of the largest
+# coordinate: the key holds the stored position rounded to float32 (half an ulp is 2^-25).
+SAME_POSITION_REL = 2.0**-21
+# Faces smaller than this (relative to the squared largest coordinate) have no area.
+MIN_AREA_REL = 1e-14
+# Defaults of the motion a vertex the edit moved or made starts with (see simulate.MOTION): no
+# last step, undamped, no halvings, no refused snaps, a cold implicit solve.
+FRESH_MOTION = {"damping": 1.0}
+# Motion that is not per vertex, or is cheap to recompute: dropped on an edit.
+DROPPED_MOTION = ("local_centres", "local_age")
+
+
+class MeshRefused(FoilError):
+    """A mesh the foil cannot continue or start from; ``check`` says why and where."""
+
+    def __init__(self, check: MeshCheck):
+        super().__init__(check.message())
+        self.check = check
+
+
+class MeshCheck:
+    """The three promises on a mesh (cloud coordinates): what fails, with a place for each."""
+
+    def __init__(self, what: str):
+        self.what = what
+        self.outside = np.zeros(0, dtype=np.int64)  # indices of the cloud points not enclosed
+        self.problems = []  # (sentence, where: a 3-vector or None)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def add(self, sentence: str, where=None) -> None:
+        self.problems.append((sentence, None if where is None else np.asarray(where, dtype=float)))
+
+    def message(self) -> str:
+        parts = []
+        for sentence, where in self.problems:
+            parts.append(sentence if where is None else f"{sentence} at {_fmt(where)}")
+        return "; ".join(parts)
+
+
+def _fmt(p) -> str:
+    return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
+
+
+def _count(n: int, one: str, many: str) -> str:
+    """'1 vertex is', '3 vertices are'."""
+    return f"{n} {one if n == 1 else many}"
+
+
+def outward(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The faces wound so that the enclosed volume is positive (all flipped if it is not)."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    vol = np.einsum("ij,ij->", a - a.mean(axis=0), np.cross(b - a, c - a)) / 6.0
+    return faces if vol >= 0 else faces[:, ::-1].copy()
+
+
+def compact(vertices: np.ndarray, faces: np.ndarray):
+    """Drop the vertices on no face: (vertices, faces renumbered)."""
+    used = np.unique(faces)
+    if len(used) == len(vertices):
+        return vertices, faces
+    index = np.full(len(vertices), -1, dtype=np.int64)
+    index[used] = np.arange(len(used))
+    return vertices[used], index[faces]
+
+
+def check_mesh(vertices, faces, points, what: str = "the mesh") -> MeshCheck:
+    """The promises on a triangle mesh (V×3, F×3 outward) around ``points`` (N×3), all in the
+    cloud's coordinates. Topology first; enclosure and self-intersection only on a mesh that is
+    closed and finite (the winding number of a mesh with holes says little)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    p = np.asarray(points, dtype=np.float64)
+    check = MeshCheck(what)
+    if len(f) < 4 or len(v) < 4:
+        check.add(f"{what} is not a closed surface: it has {_count(len(f), 'triangle', 'triangles')}")
+        return check
+    if f.min() < 0 or f.max() >= len(v):
+        check.add(f"the faces of {what} name vertices it does not have")
+        return check
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        check.add(f"{_count(int(bad.sum()), 'vertex has', 'vertices have')} NaN or infinite coordinates ({what})")
+        return check
+    loose = np.setdiff1d(np.arange(len(v)), f.ravel())
+    if len(loose):
+        check.add(f"{_count(len(loose), 'vertex is', 'vertices are')} on no face of {what} (delete loose)", v[loose[0]])
+    rep = manifold_report(f)
+    edges, counts = edge_face_counts(f)
+    for n, mask, sentence in (
+        (rep["boundary_edges"], counts == 1, ("edge borders", "edges border", "a hole (fill it)")),
+        (rep["nonmanifold_edges"], counts > 2, ("edge is", "edges are", "on three or more faces")),
+    ):
+        if n:
+            e = edges[np.flatnonzero(mask)[0]]
+            check.add(f"{what} is not closed: {_count(n, *sentence[:2])} {sentence[2]}", v[e].mean(axis=0))
+    n = rep["nonmanifold_vertices"]
+    if n:
+        check.add(f"{what} is not a manifold: {_count(n, 'vertex joins', 'vertices join')} faces meeting only there")
+    n = rep["degenerate_faces"]
+    if n:
+        check.add(f"{_count(n, 'face', 'faces')} of {what} {'repeats' if n == 1 else 'repeat'} a vertex")
+    scale = max(float(np.abs(np.concatenate([v, p])).max()), 1e-300)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    flat = np.flatnonzero(0.5 * np.linalg.norm(cross, axis=1) <= MIN_AREA_REL * scale**2)
+    if len(flat):
+        n = len(flat)
+        check.add(
+            f"{_count(n, 'face', 'faces')} of {what} {'has' if n == 1 else 'have'} no area", v[f[flat[0]]].mean(axis=0)
+        )
+    if not check.ok:
+        return check
+    if not is_consistently_oriented(f):
+        check.add(f"the faces of {what} are not consistently oriented (recalculate its normals)")
+        return check
+    pairs = self_intersections(v, f)
+    if len(pairs):
+        where = v[f[pairs[0, 0]]].mean(axis=0)
+        check.add(f"{what} intersects itself: {_count(len(pairs), 'pair', 'pairs')} of faces cross", where)
+    inside = enclosed(v, f, p, on_surface_tol=ON_SURFACE_REL * scale)
+    out = np.flatnonzero(~inside)
+    if len(out):
+        check.outside = out
+        d, _, _ = closest_points_on_mesh(v, f, p[out])
+        far = int(np.argmax(d))
+        n = len(out)
+        check.add(
+            f"{_count(n, 'point', 'points')} of the cloud {'is' if n == 1 else 'are'} outside {what}; "
+            f"the farthest out, {d[far]:.3g} from it, is",
+            p[out[far]],
+        )
+    return check
+
+
+def require(vertices, faces, points, what: str) -> None:
+    """Raise MeshRefused unless the mesh keeps the three promises around the points."""
+    check = check_mesh(vertices, faces, points, what)
+    if not check.ok:
+        raise MeshRefused(check)
+
+
+def _tolerance(*arrays) -> float:
+    big = max(float(np.abs(a).max()) if len(a) else 0.0 for a in arrays)
+    return SAME_POSITION_REL * max(big, 1e-30)
+
+
+def _canonical(faces: np.ndarray) -> np.ndarray:
+    """Each triangle rotated to start at its smallest index (its winding kept), rows sorted."""
+    f = np.asarray(faces, dtype=np.int64)
+    k = np.argmin(f, axis=1)
+    rot = np.stack([f[np.arange(len(f)), (k + i) % 3] for i in range(3)], axis=1)
+    return rot[np.lexsort(rot.T[::-1])]
+
+
+def differs(stored_vertices, stored_faces, vertices, faces) -> bool:
+    """Whether a mesh read back from Blender (V×3, F×3, cloud coordinates) is not the stored foil:
+    other triangles, or a vertex away from its stored position by more than float32 rounding."""
+    if len(vertices) != len(stored_vertices) or len(faces) != len(stored_faces):
+        return True
+    if not np.array_equal(_canonical(faces), _canonical(stored_faces)):
+        return True
+    tol = _tolerance(stored_vertices)
+    return bool((np.abs(np.asarray(vertices) - stored_vertices) > tol).any())
+
+
+def match_vertices(vertices, stored) -> np.ndarray:
+    """Per vertex of the edited mesh, the stored vertex at its position (-1: moved or new). A
+    stored vertex two edited vertices sit on is neither's (the edit duplicated it)."""
+    if len(stored) == 0 or len(vertices) == 0:
+        return np.full(len(vertices), -1, dtype=np.int64)
+    d, j = cKDTree(stored).query(vertices, distance_upper_bound=_tolerance(stored, vertices))
+    j = np.where(np.isfinite(d), j, -1).astype(np.int64)
+    hits = np.bincount(j[j >= 0], minlength=len(stored))
+    j[j >= 0] = np.where(hits[j[j >= 0]] == 1, j[j >= 0], -1)
+    return j
+
+
+def carried_rest(faces, n_vertices, x, same, stored_faces, n_stored, stored_rest) -> np.ndarray:
+    """Rest lengths of the edges of ``faces`` (edge_topology order): a stored edge's between two
+    kept vertices (``same``: their stored indices), else the edge's length in ``x``."""
+    e, _ = edge_topology(faces, n_vertices)
+    rest = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
+    old, _ = edge_topology(stored_faces, n_stored)
+    a, b = same[e[:, 0]], same[e[:, 1]]
+    kept = (a >= 0) & (b >= 0)
+    key = np.minimum(a, b) * np.int64(n_stored) + np.maximum(a, b)
+    old_key = old[:, 0] * np.int64(n_stored) + old[:, 1]  # sorted: edge_topology's order
+    pos = np.minimum(np.searchsorted(old_key, key), len(old_key) - 1)
+    hit = kept & (old_key[pos] == key)
+    rest[hit] = stored_rest[pos[hit]]
+    return rest
+
+
+def carried_motion(motion: dict, same: np.ndarray, n_stored: int) -> dict:
+    """The stored run's per-vertex motion on the edited mesh: kept vertices' rows taken over,
+    the others fresh (FRESH_MOTION, else zeros). The implicit solve's guess is held 3×V."""
+    out = {}
+    kept = same >= 0
+    for name, values in motion.items():
+        if name in DROPPED_MOTION:
+            continue
+        values = np.asarray(values)
+        axis = 1 if name == "solver_guess" else 0
+        if values.ndim == 0 or values.shape[axis] != n_stored:
+            continue  # stale already (its users rebuild it)
+        rows = np.moveaxis(values, axis, 0)
+        new = np.full((len(same),) + rows.shape[1:], FRESH_MOTION.get(name, 0), dtype=values.dtype)
+        new[kept] = rows[same[kept]]
+        out[name] = np.moveaxis(new, 0, axis)
+    return out
+
+
+__all__ = [
+    "MeshCheck",
+    "MeshRefused",
+    "carried_motion",
+    "carried_rest",
+    "check_mesh",
+    "compact",
+    "differs",
+    "match_vertices",
+    "outward",
+    "require",
+]
