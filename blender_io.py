@@ -1,10 +1,11 @@
 """The Blender I/O every operator shares, in one place: numpy arrays to and from meshes
-(foreach_get/foreach_set only), a mirror's world-space triangles, new objects linked and made
-active, and the extension's materials.
+(foreach_get/foreach_set only), meshes as the foil needs them (triangulated through bmesh), a
+mirror's world-space triangles, new objects linked and made active, and the extension's materials.
 """
 
 from __future__ import annotations
 
+import bmesh  # the extension runs inside Blender: bpy is loaded before this import
 import bpy
 import numpy as np
 
@@ -48,6 +49,52 @@ def triangles_of(mesh: bpy.types.Mesh) -> np.ndarray:
     tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
     mesh.loop_triangles.foreach_get("vertices", tris)
     return tris.reshape(-1, 3).astype(np.int64)
+
+
+def triangles_through_bmesh(bm) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices V×3, triangles F×3) of a bmesh, which this consumes: quads and n-gons split by
+    Blender's beauty triangulation, the faces wound consistently and outward
+    (``recalc_face_normals``), the vertices in the bmesh's order. Read back through a temporary
+    mesh, whose foreach_get is the fast path (a bmesh has none)."""
+    for layer in list(bm.verts.layers.shape):  # the shape the bmesh holds is its vertices'
+        bm.verts.layers.shape.remove(layer)
+    faces = bm.faces[:]
+    bmesh.ops.triangulate(bm, faces=faces, quad_method="BEAUTY", ngon_method="BEAUTY")
+    bmesh.ops.recalc_face_normals(bm, faces=bm.faces[:])
+    mesh = bpy.data.meshes.new("FFMG read")
+    try:
+        bm.to_mesh(mesh)
+        vertices = vertices_of(mesh)
+        loops = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.loops.foreach_get("vertex_index", loops)
+    finally:
+        bm.free()
+        bpy.data.meshes.remove(mesh)
+    return vertices, loops.reshape(-1, 3).astype(np.int64)  # every face a triangle now
+
+
+def shape_key_mesh(obj: bpy.types.Object, key_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """The object's mesh with the positions of shape key ``key_index`` (object space), triangulated
+    (``triangles_through_bmesh``). In Edit Mode the edit is read as it stands."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()  # the edit mesh is the truth until it is written back
+    bm = bmesh.new()
+    bm.from_mesh(obj.data, use_shape_key=True, shape_key_index=key_index)
+    return triangles_through_bmesh(bm)
+
+
+def closed_mesh_world(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluated object (modifiers and shape keys applied) in world space, triangulated."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+        depsgraph.update()
+    bm = bmesh.new()
+    bm.from_object(obj, depsgraph)
+    vertices, faces = triangles_through_bmesh(bm)
+    matrix = np.array(obj.evaluated_get(depsgraph).matrix_world)
+    if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform turns the faces inside out
+        faces = faces[:, ::-1].copy()
+    return vertices @ matrix[:3, :3].T + matrix[:3, 3], faces
 
 
 def world_vertices(obj: bpy.types.Object, depsgraph=None) -> np.ndarray:

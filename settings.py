@@ -2,7 +2,8 @@
 
 ``scene.ffmg``: every FFMG and ray parameter as a Blender property, generated from the core's
 parameter dataclasses (``FoilParams``, ``RayParams``), so names, defaults, limits and
-descriptions are defined in one place. ``scene.ffmg_sources``: the off-axis light sources.
+descriptions are defined in one place; beside them ``start_object``, the mesh Run Foil starts
+from (``SCENE_ONLY``). ``scene.ffmg_sources``: the off-axis light sources.
 """
 
 from __future__ import annotations
@@ -67,11 +68,28 @@ def params_from_settings(settings, cls):
     return cls(**{f.name: getattr(settings, f.name) for f in dataclasses.fields(cls)})
 
 
+def _is_mesh(_settings, obj) -> bool:
+    return obj.type == "MESH"
+
+
+# Settings that are not the core's parameters: Blender data the operators read.
+SCENE_ONLY = {
+    "start_object": PointerProperty(
+        type=bpy.types.Object,
+        name="Start From",
+        poll=_is_mesh,
+        description="A closed mesh around the cloud (a sphere, a shrinkwrapped hull, an earlier foil) for Run "
+        "Foil to start from instead of the convex hull, as it is evaluated (modifiers applied), in world space; "
+        "it must enclose every point and be a closed, self-intersection-free surface. Empty: the convex hull",
+    ),
+}
+
+
 FFMG_SceneSettings = type(
     "FFMG_SceneSettings",
     (bpy.types.PropertyGroup,),
     {
-        "__annotations__": _annotations(),
+        "__annotations__": {**_annotations(), **SCENE_ONLY},
         "__doc__": "FFMG settings: the paper's foil parameters and the ray-tracing parameters",
         "__module__": __name__,
     },

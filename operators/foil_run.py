@@ -7,6 +7,13 @@ a stopped run is as valid and playable as a finished one. The operators run it s
 from scripts and headless (``execute``) and modally from the UI (``invoke``: a window-manager
 timer ticks it, a progress bar and the status bar show the iteration, Esc stops it and keeps
 what was done). Nothing is written to the file before ``finish``, so a refusal leaves no trace.
+
+Step Foil reads the foil as it stands: its last iteration's shape key through bmesh. If that is
+not the stored state (the user moved, subdivided, dissolved or filled in Edit Mode) the run goes
+on from the edited mesh (``continue_from``), which must keep the three promises; the edited shape
+replaces the last iteration's frame, the foil is re-meshed in triangles, and the new frames follow.
+Run Foil starts from ``scene.ffmg.start_object`` when it is set, checked the same way. A refused
+mesh changes nothing but the selection: the cloud's points outside it are selected.
 """
 
 from __future__ import annotations
@@ -18,8 +25,9 @@ import bpy
 import numpy as np
 from bpy.props import IntProperty, StringProperty
 
-from ..blender_io import foil_material, mesh_from_arrays, world_vertices
-from ..ffmg_addon.foil import FoilError, initial_stats, start, step
+from ..blender_io import closed_mesh_world, foil_material, mesh_from_arrays, shape_key_mesh, world_vertices
+from ..ffmg_addon.foil import FoilError, MeshRefused, continue_from, initial_stats, start, step
+from ..ffmg_addon.foil.edited import differs
 from ..ffmg_addon.geometry import crossing_face_pairs, enclosed
 from ..ffmg_addon.history import stitch_history, stitch_tests
 from ..settings import foil_params
@@ -49,22 +57,53 @@ def parse_indices(text: str, count: int) -> np.ndarray | None:
     return np.unique(idx)
 
 
+def select_points(cloud_obj, indices, n_points: int) -> bool:
+    """Select the points ``indices`` (and only those) of the cloud object, if it still has the
+    ``n_points`` vertices the run read from it and is not being edited. True if selected."""
+    try:
+        ok = cloud_obj is not None and cloud_obj.type == "MESH" and cloud_obj.mode == "OBJECT"
+        ok = ok and len(cloud_obj.data.vertices) == n_points
+    except ReferenceError:
+        return False
+    if not ok:
+        return False
+    selected = np.zeros(n_points, dtype=bool)
+    selected[np.asarray(indices, dtype=np.int64)] = True
+    cloud_obj.data.vertices.foreach_set("select", selected)
+    cloud_obj.data.update()
+    return True
+
+
+def _refused(err: MeshRefused, cloud_obj, n_points: int) -> FoilError:
+    """The refusal as the user reads it: the points outside selected in the cloud, and said so."""
+    text = str(err)
+    if len(err.check.outside) and select_points(cloud_obj, err.check.outside, n_points):
+        text += f" (selected in '{cloud_obj.name}')"
+    refusal = FoilError(text + "; nothing was changed")
+    refusal.check = err.check
+    return refusal
+
+
 class FoilRun:
     """One run of the core, iteration by iteration, written to Blender by ``finish``."""
 
-    def __init__(self, state, points, params, frame_start, cloud_obj=None, record=None):
+    def __init__(self, state, points, params, frame_start, cloud_obj=None, record=None, edit=None):
         self.state = state
         self.points = points
         self.params = params
         self.frame_start = int(frame_start)
         self.cloud_obj = cloud_obj
         self.record = record  # the stored run this continues, or None
+        # Continuing from an edit: the frames of iterations 0..K on the edited mesh (K's is the
+        # edit) and iteration K's history entry for the edited shape; None otherwise.
+        self.edit = edit
         self.first = state.iteration  # iterations before this run (0 for a new run)
         self.positions = []  # float32 V×3 per new iteration (world space)
         self.stats = []
         self.test_rows = []  # (iteration, vertices, stats)
         self.seconds = 0.0
-        births = record.births if record is not None else empty_births()
+        self.warned = list(state.warnings)  # warnings the foil had before this run
+        births = record.births if record is not None and edit is None else empty_births()
         self.parents = [births["parents"]]  # parent edges of the vertices added during the contraction
         self.born = [births["born"]]
         self._faces = state.faces
@@ -86,7 +125,11 @@ class FoilRun:
         tv = None
         if test_vertices.strip():
             tv = parse_indices(test_vertices, 1 << 62)
-        state = start(points, params, test_vertices=tv)
+        initial = cls._start_mesh(scene, cloud_obj)
+        try:
+            state = start(points, params, test_vertices=tv, initial=initial)
+        except MeshRefused as err:
+            raise _refused(err, cloud_obj, len(points)) from None
         if tv is not None and len(tv) and tv.max() >= len(state.vertices):
             raise ValueError(f"Test vertex {int(tv.max())} does not exist: the foil has {len(state.vertices)} vertices")
         run = cls(state, points, params, scene.frame_start, cloud_obj=cloud_obj)
@@ -94,24 +137,54 @@ class FoilRun:
         run.seconds += time.perf_counter() - t0
         return run
 
+    @staticmethod
+    def _start_mesh(scene, cloud_obj):
+        """``scene.ffmg.start_object`` as (world vertices, triangles), or None (the convex hull)."""
+        obj = getattr(scene.ffmg, "start_object", None)
+        if obj is None:
+            return None
+        if obj == cloud_obj:
+            raise FoilError(f"The start mesh '{obj.name}' is the cloud itself: choose a closed mesh around it")
+        if obj.type != "MESH":
+            raise FoilError(f"The start mesh '{obj.name}' is a {obj.type.lower()}, not a mesh")
+        return closed_mesh_world(obj, bpy.context.evaluated_depsgraph_get())
+
     @classmethod
     def resume(cls, foil_obj, params, iterations: int, test_vertices=None):
-        """``iterations`` more iterations on a stored foil with ``params`` (the current settings)."""
+        """``iterations`` more iterations on a stored foil with ``params`` (the current settings),
+        from the foil's mesh as it stands (see the module's docstring)."""
         record = FoilRecord.load(foil_obj) if foil_obj is not None else None
         if record is None:
             raise FoilError("The active object is not a foil made by FFMG: run the foil first")
         if iterations < 1:
             raise ValueError("Step at least one iteration")
         state = record.state
-        if len(state.vertices) != len(foil_obj.data.vertices):
-            raise FoilError("The foil's mesh was edited (its vertex count changed): it cannot be continued")
+        k = state.iteration
+        if frames.frame_count(foil_obj) != k + 1:
+            raise FoilError(
+                f"The foil's frames were changed: it has {frames.frame_count(foil_obj)} shape keys for its "
+                f"{k + 1} iterations, so there is no last iteration to go on from (run the foil again, or "
+                "make this mesh the start object)"
+            )
+        vertices, faces = shape_key_mesh(foil_obj, k)
+        edit = None
+        if differs(state.to_cloud(), state.faces, vertices, faces):
+            try:
+                state = continue_from(state, record.cloud, vertices, faces)
+            except MeshRefused as err:
+                raise _refused(err, foil_obj.get(CLOUD_KEY), len(record.cloud)) from None
+            shapes = [frames.iteration_positions(foil_obj, i) for i in range(k)]
+            edit = {
+                "frames": shapes + [state.to_cloud().astype(np.float32)],
+                "stats": initial_stats(state, record.cloud, params),
+            }
         if test_vertices is not None:
             state.test_vertices = np.asarray(test_vertices, dtype=np.int64)
         # "Advance by N": the iteration limit becomes the current iteration + N, and a converged
         # foil is allowed to move again (the settings, e.g. the pressure, may have changed).
         params = dataclasses.replace(params, deformation_max_iterations=state.iteration + iterations)
         state.converged = False
-        return cls(state, record.cloud, params, record.frame_start, record=record)
+        return cls(state, record.cloud, params, record.frame_start, record=record, edit=edit)
 
     # -- running
     def _collect(self, k, vertices, stats, new=False):
@@ -156,6 +229,11 @@ class FoilRun:
     # -- writing
     def _history(self) -> dict:
         old = self.record.history if self.record is not None else None
+        if self.edit is not None:  # the last stored iteration's entry describes the edited shape
+            old = {name: np.array(values, dtype=np.float64) for name, values in old.items()}
+            for name, values in old.items():
+                if len(values) == self.first + 1 and name in self.edit["stats"]:
+                    values[-1] = self.edit["stats"][name]
         return stitch_history(self.stats, HISTORY_FIELDS, old, self.first)
 
     def _tests(self) -> dict:
@@ -189,6 +267,8 @@ class FoilRun:
                 other.select_set(False)
             foil_obj.select_set(True)
             context.view_layer.objects.active = foil_obj
+        elif self.edit is not None:  # triangles, the edit as the last stored frame, all on the final topology
+            frames.rebuild(foil_obj, faces, [full(x) for x in self.edit["frames"]], self.frame_start)
         elif len(foil_obj.data.vertices) != nv:  # this step split edges: re-mesh, re-key the old frames
             old = [full(frames.iteration_positions(foil_obj, k)) for k in range(frames.frame_count(foil_obj))]
             frames.rebuild(foil_obj, faces, old, self.frame_start)
@@ -219,10 +299,12 @@ class FoilRun:
     def summary(self, foil_obj, stopped: bool) -> str:
         k = self.state.iteration
         how = "stopped" if stopped else "converged" if self.state.converged else "reached the iteration limit"
+        edited = f"Went on from the edited foil at iteration {self.first}. " if self.edit is not None else ""
         return (
-            f"Foil {how} at iteration {k} (frames {self.frame_start}–{self.frame_start + k}); "
+            f"{edited}Foil {how} at iteration {k} (frames {self.frame_start}–{self.frame_start + k}); "
             f"enclosed {100 * foil_obj['ffmg_enclosed_fraction']:.2f}% of the points, "
             f"{foil_obj['ffmg_self_intersections']} self-intersections"
+            + "".join(f". {w}" for w in self.state.warnings if w not in self.warned)
         )
 
 
@@ -460,8 +542,17 @@ class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
         foil = self._foil = context.active_object
         if not is_foil(foil):
             raise FoilError("The active object is not a foil made by FFMG: run the foil first")
-        if foil.mode != "OBJECT":
-            raise FoilError("Leave edit mode before stepping the foil")
+        if foil.mode not in ("OBJECT", "EDIT"):
+            raise FoilError(f"Leave {foil.mode.replace('_', ' ').title()} Mode before stepping the foil")
+        last = frames.frame_count(foil) - 1
+        if foil.mode == "EDIT" and foil.active_shape_key_index != last:
+            frame = FoilRecord.load(foil).frame_start + last
+            raise FoilError(
+                f"You are editing iteration {foil.active_shape_key_index} of the foil; Step Foil goes on from its "
+                f"last iteration, {last}: edit that one (at frame {frame}), or leave Edit Mode"
+            )
+        if foil.mode == "EDIT":
+            foil.update_from_editmode()  # the selection below is the edit's
         nv = len(foil.data.vertices)
         tv = parse_indices(self.test_vertices, nv)
         if tv is None:
@@ -469,7 +560,10 @@ class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
             foil.data.vertices.foreach_get("select", sel)
             if 0 < sel.sum() < nv:
                 tv = np.flatnonzero(sel)
-        return FoilRun.resume(foil, foil_params(context.scene), self.iterations, tv)
+        run = FoilRun.resume(foil, foil_params(context.scene), self.iterations, tv)
+        if foil.mode == "EDIT":  # accepted: the edit is written back, and the frames go on in Object Mode
+            bpy.ops.object.mode_set(mode="OBJECT")
+        return run
 
 
 _classes = (FFMG_OT_run_foil, FFMG_OT_step_foil)

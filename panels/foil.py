@@ -49,6 +49,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
         layout = self.layout
         col = layout.column(align=True)
         draw_operator(col, "ffmg.run_foil", icon="MOD_SHRINKWRAP")
+        col.prop(context.scene.ffmg, "start_object", icon="MESH_UVSPHERE")  # empty: the convex hull
         obj = context.active_object
         is_foil = obj is not None and "ffmg_iterations" in obj
         row = col.row(align=True)

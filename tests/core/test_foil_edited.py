@@ -140,6 +140,7 @@ def test_vertices_moved_outward_start_the_next_frame_and_the_rest_is_carried(sto
     assert np.linalg.norm(first[state.iteration + 1] - y, axis=1).max() <= _first_step_bound(new) + 1e-6
     assert np.linalg.norm(y[moved] - x[moved], axis=1).min() > 2 * _first_step_bound(new)
     _run_keeping_promises(new, points, 12)
+    assert not new.warnings  # still star-shaped from the centre of mass: the fast guard runs on
 
 
 def _split_at_centroids(x, f, which):
@@ -162,6 +163,7 @@ def test_subdivided_faces_keep_the_foil_and_its_state_elsewhere(stored):
     np.testing.assert_array_equal(new.fixed[: len(x)], state.fixed)
     assert not new.fixed[len(x) :].any() and (new.point_id[len(x) :] == -1).all()
     _run_keeping_promises(new, points, 10)
+    assert not new.warnings
 
 
 def test_a_dissolved_and_refilled_patch(stored):
