@@ -7,10 +7,11 @@ winding number, a closed consistently oriented 2-manifold with every vertex on a
 without area, no two faces that share no vertex intersecting) and refused with ``MeshRefused``,
 whose message says which promise fails and where.
 
-``carry_over`` maps a stored run onto an edited mesh: a vertex that is where a stored vertex was
-is that vertex, and keeps its state (snapped onto its point, fixed, its motion); a vertex the edit
-moved or made starts free, at rest. An edge keeps its rest length when it joins two kept vertices
-that an edge joined before; an edge the edit made or moved starts at its edited length.
+A stored run is carried onto an edited mesh (``simulate.continue_from``): a vertex that is where a
+stored vertex was is that vertex, and keeps its state (snapped onto its point, fixed, its motion);
+a vertex the edit moved or made starts free, at rest, unless it sits on a cloud point (within
+float32 rounding), where it is snapped. An edge keeps its rest length when it joins two kept
+vertices that an edge joined before; an edge the edit made or moved starts at its edited length.
 
 Arrays in, arrays out; the state itself is built in ``simulate``.
 """
@@ -207,6 +208,26 @@ def match_vertices(vertices, stored) -> np.ndarray:
     return j
 
 
+def snap_onto_points(x, q, candidates, claimed, tol: float):
+    """(vertices, points): the ``candidates`` within ``tol`` of a cloud point (``q``, normalised)
+    that no vertex holds (``claimed``), one vertex per point, the closest. A mesh that came
+    through Blender has its vertices on points only up to float32 rounding (an earlier foil's
+    snapped ones, a vertex the user snapped onto the cloud): put back on their points and held
+    there, they are on the surface exactly, as the guards count it."""
+    candidates = np.asarray(candidates, dtype=np.int64)
+    if len(candidates) == 0 or len(q) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    d, j = cKDTree(q).query(x[candidates], distance_upper_bound=tol)
+    ok = np.isfinite(d)
+    v, pt, d = candidates[ok], j[ok], d[ok]
+    free = ~claimed[pt]
+    v, pt, d = v[free], pt[free], d[free]
+    order = np.lexsort((d, pt))
+    v, pt = v[order], pt[order]
+    first = np.concatenate([[True], pt[1:] != pt[:-1]]) if len(pt) else np.zeros(0, dtype=bool)
+    return v[first], pt[first]
+
+
 def carried_rest(faces, n_vertices, x, same, stored_faces, n_stored, stored_rest) -> np.ndarray:
     """Rest lengths of the edges of ``faces`` (edge_topology order): a stored edge's between two
     kept vertices (``same``: their stored indices), else the edge's length in ``x``."""
@@ -253,4 +274,5 @@ __all__ = [
     "match_vertices",
     "outward",
     "require",
+    "snap_onto_points",
 ]

@@ -425,15 +425,17 @@ def _start_on(p, q, centre, half, initial, params: FoilParams, test_vertices) ->
     v, f = edited.compact(v, f) if len(f) else (v, f)
     if len(f) and np.isfinite(v).all():
         f = edited.outward(v, f)
-    edited.require(v, f, p, "the start mesh")
     x = (v - centre) / half
-    fixed = np.zeros(len(x), dtype=bool)
+    point_id = _on_points(x, q, np.arange(len(x)), np.zeros(len(q), dtype=bool), p, half)
+    x[point_id >= 0] = q[point_id[point_id >= 0]]
+    edited.require(x * half + centre, f, p, "the start mesh")
+    fixed = point_id >= 0
     edges, _ = mesh.edge_topology(f, len(x))
     return FoilState(
         vertices=x,
         faces=f,
         fixed=fixed,
-        point_id=np.full(len(x), -1, dtype=np.int64),
+        point_id=point_id,
         rest=np.linalg.norm(x[edges[:, 1]] - x[edges[:, 0]], axis=1),
         iteration=0,
         ramp=0.0,
@@ -447,6 +449,18 @@ def _start_on(p, q, centre, half, initial, params: FoilParams, test_vertices) ->
     )
 
 
+def _on_points(x, q, candidates, claimed, p, half) -> np.ndarray:
+    """Per vertex, the cloud point (in q) it is on within float32 rounding, else -1 (see
+    edited.snap_onto_points; the tolerance is the checks' "on the surface")."""
+    out = np.full(len(x), -1, dtype=np.int64)
+    if not np.isfinite(x).all():
+        return out
+    tol = edited.ON_SURFACE_REL * float(np.abs(p).max()) / float(np.min(half))
+    v, pt = edited.snap_onto_points(x, q, candidates, claimed, tol)
+    out[v] = pt
+    return out
+
+
 def continue_from(state: FoilState, points, vertices, faces) -> FoilState:
     """The run ``state`` continued on an edited foil: ``vertices`` (V×3, cloud coordinates, as
     Blender keeps them, float32) and ``triangles`` (F×3). A new state (``state`` is left as it
@@ -454,7 +468,7 @@ def continue_from(state: FoilState, points, vertices, faces) -> FoilState:
     iteration and pressure; what the edit left in place keeps its state (see ``edited``). The
     mesh must keep the three promises around ``points`` (the run's cloud), else
     ``edited.MeshRefused`` says which and where."""
-    p, _, _, _ = _normalised_cloud(points, state)
+    p, q, _, _ = _normalised_cloud(points, state)
     if len(p) != state.n_points:
         raise FoilError(f"This foil was started on a cloud of {state.n_points} points, but {len(p)} points were given")
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
@@ -472,6 +486,11 @@ def continue_from(state: FoilState, points, vertices, faces) -> FoilState:
     fixed[kept] = state.fixed[same[kept]]
     point_id = np.full(len(x), -1, dtype=np.int64)
     point_id[kept] = state.point_id[same[kept]]
+    claimed = np.zeros(len(q), dtype=bool)
+    claimed[point_id[point_id >= 0]] = True
+    landed = _on_points(x, q, np.flatnonzero(~kept), claimed, p, state.half)  # moved onto a point
+    snapped = landed >= 0
+    x[snapped], fixed[snapped], point_id[snapped] = q[landed[snapped]], True, landed[snapped]
     new = dataclasses.replace(
         state,
         vertices=x,

@@ -382,3 +382,30 @@ def test_the_foil_panel_offers_the_start_mesh(extension, clean_scene):
     context = type("Ctx", (), {"active_object": None, "scene": clean_scene})()
     log = draw(panels.foil.FFMG_PT_foil, context)
     assert ("prop", "start_object") in [entry[:2] for entry in log]
+
+
+def test_run_foil_starts_from_an_earlier_foil(extension, clean_scene):
+    """An earlier foil as the start: its shape on the current frame (shape keys evaluated), its
+    snapped vertices put back on their points, every point enclosed."""
+    scene = clean_scene
+    scene.ffmg.subdivision_level = 1
+    scene.ffmg.deformation_max_iterations = 10
+    points = _blob(seed=6)
+    cloud = _cloud(scene, points)
+    cloud.location = (0.3, 0.1, -0.2)  # world coordinates that float32 does not hold exactly
+    bpy.context.view_layer.update()
+    points = _world(cloud)
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    earlier = bpy.context.active_object
+    scene.frame_set(scene.frame_start + 6)
+    shown = _key(earlier, 6)
+    scene.ffmg.start_object = earlier
+    bpy.context.view_layer.objects.active = cloud
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    assert foil != earlier and foil["ffmg_cloud"] == cloud
+    np.testing.assert_allclose(_key(foil, 0), shown, atol=1e-5)
+    faces = _triangles(foil)
+    for j in (0, 10):
+        _assert_promises(_key(foil, j), faces, points, f"at iteration {j}")
+    assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0

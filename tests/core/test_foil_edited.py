@@ -297,3 +297,35 @@ def test_check_mesh_on_a_tetrahedron():
     assert check.message() == (
         "1 point of the cloud is outside the tetrahedron; the farthest out, 4 from it, is at (5, 0, 0)"
     )
+
+
+def test_an_earlier_foil_as_the_start_is_put_back_on_its_points():
+    """An earlier foil read back from Blender has its snapped vertices on their points only up to
+    float32 rounding, which can leave a point a hair outside: they are snapped again, exactly, and
+    the fast guard runs on."""
+    points = _blob(seed=5) + [0.3, 0.1, -0.2]  # coordinates float32 does not hold exactly
+    earlier = start(points, PARAMS)
+    step(earlier, points, PARAMS, n=25)
+    v = earlier.to_cloud().astype(np.float32).astype(np.float64)
+    on = np.flatnonzero(earlier.fixed)
+    assert (np.abs(v[on] - points[earlier.point_id[on]]) > 0).any()  # rounded off their points
+    state = start(points, PARAMS, initial=(v, earlier.faces))
+    np.testing.assert_array_equal(state.fixed, earlier.fixed)
+    np.testing.assert_allclose(state.to_cloud()[on], points[state.point_id[on]], rtol=0, atol=1e-13)  # a round trip
+    _run_keeping_promises(state, points, 5)
+    assert not state.warnings
+
+
+def test_a_vertex_moved_onto_a_cloud_point_is_snapped_there(stored):
+    points, state, x, f = _fresh(stored)
+    taken = set(state.point_id[state.point_id >= 0])
+    d = np.linalg.norm(x[:, None] - points[None], axis=2)
+    d[state.fixed] = np.inf
+    d[:, sorted(taken)] = np.inf
+    v, pt = np.unravel_index(np.argmin(d), d.shape)  # the closest free vertex and free point
+    y = x.copy()
+    y[v] = points[pt].astype(np.float32)  # as Blender's snapping to the cloud puts it
+    new = continue_from(state, points, y, f)
+    assert new.fixed[v] and not state.fixed[v]
+    np.testing.assert_allclose(new.to_cloud()[v], points[pt], rtol=0, atol=1e-13)
+    _run_keeping_promises(new, points, 5)
