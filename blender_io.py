@@ -51,16 +51,25 @@ def triangles_of(mesh: bpy.types.Mesh) -> np.ndarray:
     return tris.reshape(-1, 3).astype(np.int64)
 
 
-def triangles_through_bmesh(bm) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices V×3, triangles F×3) of a bmesh, which this consumes: quads and n-gons split by
-    Blender's beauty triangulation, the faces wound consistently and outward
-    (``recalc_face_normals``), the vertices in the bmesh's order. Read back through a temporary
-    mesh, whose foreach_get is the fast path (a bmesh has none)."""
+def polygon_sizes(mesh: bpy.types.Mesh) -> np.ndarray:
+    """Corners per polygon (P,)."""
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    return sizes
+
+
+def triangles_through_bmesh(bm, faces=None, recalc_normals: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices V×3, triangles F×3) of a bmesh, which this consumes, the vertices in its order.
+    ``faces`` (all when None) are split by Blender's beauty triangulation; with ``recalc_normals``
+    every face is wound consistently, outward. Read back through a temporary mesh, whose
+    foreach_get is the fast path (a bmesh has none)."""
     for layer in list(bm.verts.layers.shape):  # the shape the bmesh holds is its vertices'
         bm.verts.layers.shape.remove(layer)
-    faces = bm.faces[:]
-    bmesh.ops.triangulate(bm, faces=faces, quad_method="BEAUTY", ngon_method="BEAUTY")
-    bmesh.ops.recalc_face_normals(bm, faces=bm.faces[:])
+    faces = bm.faces[:] if faces is None else faces
+    if faces:
+        bmesh.ops.triangulate(bm, faces=faces, quad_method="BEAUTY", ngon_method="BEAUTY")
+    if recalc_normals:
+        bmesh.ops.recalc_face_normals(bm, faces=bm.faces[:])
     mesh = bpy.data.meshes.new("FFMG read")
     try:
         bm.to_mesh(mesh)
@@ -73,14 +82,27 @@ def triangles_through_bmesh(bm) -> tuple[np.ndarray, np.ndarray]:
     return vertices, loops.reshape(-1, 3).astype(np.int64)  # every face a triangle now
 
 
-def shape_key_mesh(obj: bpy.types.Object, key_index: int) -> tuple[np.ndarray, np.ndarray]:
-    """The object's mesh with the positions of shape key ``key_index`` (object space), triangulated
-    (``triangles_through_bmesh``). In Edit Mode the edit is read as it stands."""
+def shape_key_mesh(obj: bpy.types.Object, key_index: int, recalc_normals: bool = False):
+    """(vertices V×3, triangles F×3): the object's mesh with the positions of shape key
+    ``key_index`` (object space), its quads and n-gons triangulated through bmesh on those
+    positions (``triangles_through_bmesh``). In Edit Mode the edit is read as it stands.
+
+    A mesh of triangles only (a foil as Step Foil left it) is read straight from the key and the
+    loops: through bmesh, a 56,000-vertex foil took 1.7–2.2 s to read, longer than an iteration."""
     if obj.mode == "EDIT":
         obj.update_from_editmode()  # the edit mesh is the truth until it is written back
+    mesh = obj.data
+    sizes = polygon_sizes(mesh)
+    if (sizes == 3).all() and not recalc_normals:
+        loops = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.loops.foreach_get("vertex_index", loops)
+        key = mesh.shape_keys.key_blocks[key_index]
+        return compat.shape_key_positions(key).astype(np.float64), loops.reshape(-1, 3).astype(np.int64)
     bm = bmesh.new()
-    bm.from_mesh(obj.data, use_shape_key=True, shape_key_index=key_index)
-    return triangles_through_bmesh(bm)
+    bm.from_mesh(mesh, use_shape_key=True, shape_key_index=key_index)
+    bm.faces.ensure_lookup_table()
+    ngons = None if recalc_normals else [bm.faces[int(i)] for i in np.flatnonzero(sizes > 3)]  # only those
+    return triangles_through_bmesh(bm, ngons, recalc_normals)
 
 
 def closed_mesh_world(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +112,7 @@ def closed_mesh_world(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.
         depsgraph.update()
     bm = bmesh.new()
     bm.from_object(obj, depsgraph)
-    vertices, faces = triangles_through_bmesh(bm)
+    vertices, faces = triangles_through_bmesh(bm, recalc_normals=True)
     matrix = np.array(obj.evaluated_get(depsgraph).matrix_world)
     if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform turns the faces inside out
         faces = faces[:, ::-1].copy()

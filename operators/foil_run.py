@@ -28,7 +28,7 @@ from bpy.props import IntProperty, StringProperty
 from ..blender_io import closed_mesh_world, foil_material, mesh_from_arrays, shape_key_mesh, world_vertices
 from ..ffmg_addon.foil import FoilError, MeshRefused, continue_from, initial_stats, start, step
 from ..ffmg_addon.foil.edited import differs
-from ..ffmg_addon.geometry import crossing_face_pairs, enclosed
+from ..ffmg_addon.geometry import crossing_face_pairs, enclosed, is_consistently_oriented
 from ..ffmg_addon.history import stitch_history, stitch_tests
 from ..settings import foil_params
 from . import compat, frames
@@ -169,6 +169,8 @@ class FoilRun:
         vertices, faces = shape_key_mesh(foil_obj, k)
         edit = None
         if differs(state.to_cloud(), state.faces, vertices, faces):
+            if not is_consistently_oriented(faces):  # a face the edit flipped: wind them all outward
+                vertices, faces = shape_key_mesh(foil_obj, k, recalc_normals=True)
             try:
                 state = continue_from(state, record.cloud, vertices, faces)
             except MeshRefused as err:

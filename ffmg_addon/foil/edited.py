@@ -21,7 +21,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import closest_points_on_mesh, enclosed, manifold_report, self_intersections
+from ..geometry import (
+    FaceIndex,
+    closest_points_on_mesh,
+    enclosed,
+    intersecting_pairs_between,
+    manifold_report,
+    points_near_surface,
+    self_intersections,
+    winding_number_brute,
+)
 from ..geometry.mesh import edge_face_counts, is_consistently_oriented
 from .mesh import FoilError, edge_topology
 
@@ -32,6 +41,8 @@ ON_SURFACE_REL = 1e-6
 # A stored vertex is the edited mesh's vertex when they are within this fraction of the largest
 # coordinate: the key holds the stored position rounded to float32 (half an ulp is 2^-25).
 SAME_POSITION_REL = 2.0**-21
+# Below this many point–face pairs, winding numbers are summed over every face (no tree to build).
+BRUTE_PAIRS = 2e7
 # Faces smaller than this (relative to the squared largest coordinate) have no area.
 MIN_AREA_REL = 1e-14
 # Defaults of the motion a vertex the edit moved or made starts with (see simulate.MOTION): no
@@ -97,10 +108,14 @@ def compact(vertices: np.ndarray, faces: np.ndarray):
     return vertices[used], index[faces]
 
 
-def check_mesh(vertices, faces, points, what: str = "the mesh") -> MeshCheck:
+def check_mesh(vertices, faces, points, what: str = "the mesh", changed=None, near=None) -> MeshCheck:
     """The promises on a triangle mesh (V×3, F×3 outward) around ``points`` (N×3), all in the
     cloud's coordinates. Topology first; enclosure and self-intersection only on a mesh that is
-    closed and finite (the winding number of a mesh with holes says little)."""
+    closed and finite (the winding number of a mesh with holes says little).
+
+    For an edit of a mesh that kept the promises (see ``changed_region``): ``changed`` (bool per
+    face) limits the intersection test to pairs with a changed face, ``near`` (bool per point)
+    the enclosure test to the points that may have changed sides."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     p = np.asarray(points, dtype=np.float64)
@@ -146,12 +161,16 @@ def check_mesh(vertices, faces, points, what: str = "the mesh") -> MeshCheck:
     if not is_consistently_oriented(f):
         check.add(f"the faces of {what} are not consistently oriented (recalculate its normals)")
         return check
-    pairs = self_intersections(v, f)
+    index = FaceIndex(v, f)  # one broad phase for both tests
+    if changed is None:
+        pairs = self_intersections(v, f, index=index)
+    else:
+        pairs = intersecting_pairs_between(v, f, changed, index=index)
     if len(pairs):
         where = v[f[pairs[0, 0]]].mean(axis=0)
         check.add(f"{what} intersects itself: {_count(len(pairs), 'pair', 'pairs')} of faces cross", where)
-    inside = enclosed(v, f, p, on_surface_tol=ON_SURFACE_REL * scale)
-    out = np.flatnonzero(~inside)
+    test = np.arange(len(p)) if near is None else np.flatnonzero(near)
+    out = test[~_enclosed(v, f, p[test], ON_SURFACE_REL * scale, index)]
     if len(out):
         check.outside = out
         d, _, _ = closest_points_on_mesh(v, f, p[out])
@@ -165,11 +184,51 @@ def check_mesh(vertices, faces, points, what: str = "the mesh") -> MeshCheck:
     return check
 
 
-def require(vertices, faces, points, what: str) -> None:
+def _enclosed(v, f, p, tol: float, index) -> np.ndarray:
+    """geometry.enclosed, but for a few points (an edit's) the exact sum over every face: the
+    fast winding number's tree over a 112,000-face foil took 1.5 s to build, for ten points."""
+    if len(p) * len(f) > BRUTE_PAIRS:
+        return enclosed(v, f, p, on_surface_tol=tol, index=index)
+    on = points_near_surface(v, f, p, tol, index=index)
+    return on | (winding_number_brute(v, f, p) > 0.5)
+
+
+def require(vertices, faces, points, what: str, changed=None, near=None) -> None:
     """Raise MeshRefused unless the mesh keeps the three promises around the points."""
-    check = check_mesh(vertices, faces, points, what)
+    check = check_mesh(vertices, faces, points, what, changed, near)
     if not check.ok:
         raise MeshRefused(check)
+
+
+def changed_region(vertices, faces, same, stored_vertices, stored_faces, points):
+    """(changed faces, points near them) of an edit: the faces (bool, F) that are not a stored
+    face on the same vertices, and the points (bool, N) in the box around them and the stored
+    faces they replace. Both meshes in cloud coordinates, kept vertices at their stored positions.
+
+    Why that is all an edit needs checked when the stored foil kept the promises: two unchanged
+    faces are stored faces, which did not intersect. The edited mesh less the stored one is the
+    changed faces less the replaced ones, a closed surface (both meshes are closed and share the
+    rest), so a point's winding number changes by that surface's, which is 0 outside its box."""
+    f = np.asarray(faces, dtype=np.int64)
+    g = np.asarray(stored_faces, dtype=np.int64)
+    n = np.int64(max(len(stored_vertices), 1))
+    if float(n) ** 3 >= 2.0**62:  # keys would overflow: check everything
+        return np.ones(len(f), dtype=bool), np.ones(len(points), dtype=bool)
+    mapped = np.where((same[f] >= 0).all(axis=1)[:, None], same[f], -1)
+
+    def keys(tri):
+        c = _rotated(tri)
+        return (c[:, 0] * n + c[:, 1]) * n + c[:, 2]
+
+    new_keys, old_keys = keys(mapped), keys(g)
+    changed = (mapped < 0).any(axis=1) | ~np.isin(new_keys, old_keys)
+    replaced = ~np.isin(old_keys, new_keys[~changed])
+    corners = np.concatenate([vertices[f[changed]].reshape(-1, 3), stored_vertices[g[replaced]].reshape(-1, 3)])
+    if len(corners) == 0:
+        return changed, np.zeros(len(points), dtype=bool)
+    tol = ON_SURFACE_REL * max(float(np.abs(corners).max()), float(np.abs(points).max()))
+    lo, hi = corners.min(axis=0) - tol, corners.max(axis=0) + tol
+    return changed, ((points >= lo) & (points <= hi)).all(axis=1)
 
 
 def _tolerance(*arrays) -> float:
@@ -177,11 +236,16 @@ def _tolerance(*arrays) -> float:
     return SAME_POSITION_REL * max(big, 1e-30)
 
 
-def _canonical(faces: np.ndarray) -> np.ndarray:
-    """Each triangle rotated to start at its smallest index (its winding kept), rows sorted."""
+def _rotated(faces: np.ndarray) -> np.ndarray:
+    """Each triangle rotated to start at its smallest index (its winding kept)."""
     f = np.asarray(faces, dtype=np.int64)
     k = np.argmin(f, axis=1)
-    rot = np.stack([f[np.arange(len(f)), (k + i) % 3] for i in range(3)], axis=1)
+    return np.stack([f[np.arange(len(f)), (k + i) % 3] for i in range(3)], axis=1)
+
+
+def _canonical(faces: np.ndarray) -> np.ndarray:
+    """The triangles rotated (``_rotated``), rows sorted."""
+    rot = _rotated(faces)
     return rot[np.lexsort(rot.T[::-1])]
 
 
@@ -190,10 +254,11 @@ def differs(stored_vertices, stored_faces, vertices, faces) -> bool:
     other triangles, or a vertex away from its stored position by more than float32 rounding."""
     if len(vertices) != len(stored_vertices) or len(faces) != len(stored_faces):
         return True
-    if not np.array_equal(_canonical(faces), _canonical(stored_faces)):
-        return True
     tol = _tolerance(stored_vertices)
-    return bool((np.abs(np.asarray(vertices) - stored_vertices) > tol).any())
+    if (np.abs(np.asarray(vertices) - stored_vertices) > tol).any():
+        return True
+    # the triangles as stored (the usual case, cheap), else the same set in another order
+    return not np.array_equal(faces, stored_faces) and not np.array_equal(_canonical(faces), _canonical(stored_faces))
 
 
 def match_vertices(vertices, stored) -> np.ndarray:
@@ -268,6 +333,7 @@ __all__ = [
     "MeshRefused",
     "carried_motion",
     "carried_rest",
+    "changed_region",
     "check_mesh",
     "compact",
     "differs",

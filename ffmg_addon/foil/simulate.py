@@ -504,7 +504,8 @@ def continue_from(state: FoilState, points, vertices, faces) -> FoilState:
         motion=edited.carried_motion(state.motion, same, len(state.vertices)),
         _cache=None,
     )
-    edited.require(new.to_cloud(), f, p, "the edited foil")
+    changed, near = edited.changed_region(new.to_cloud(), f, same, state.to_cloud(), state.faces, p)
+    edited.require(new.to_cloud(), f, p, "the edited foil", changed, near)
     new.rest = edited.carried_rest(f, len(x), x, same, state.faces, len(state.vertices), state.rest)
     return new
 

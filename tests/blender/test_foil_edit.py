@@ -184,6 +184,7 @@ def test_subdivided_faces_are_triangulated_and_the_run_goes_on(extension, foil_r
     with _Editing(foil) as bm:
         edges = {e for f in bm.faces if f.index % 4 == 0 for e in f.edges}
         bmesh.ops.subdivide_edges(bm, edges=list(edges), cuts=1, use_grid_fill=True)
+        bmesh.ops.reverse_faces(bm, faces=bm.faces[:3])  # and a few faces flipped (Step Foil turns them back)
     bpy.ops.object.mode_set(mode="OBJECT")
     sizes = np.empty(len(foil.data.polygons), dtype=np.int32)
     foil.data.polygons.foreach_get("loop_total", sizes)
@@ -221,10 +222,12 @@ def test_a_dissolved_and_refilled_patch(extension, foil_run):
         bmesh.ops.holes_fill(bm, edges=[e for e in bm.edges if e.is_boundary], sides=0)  # ... filled
     bpy.ops.object.mode_set(mode="OBJECT")
     edited = _key(foil, k)
-    assert bpy.ops.ffmg.step_foil(iterations=3) == {"FINISHED"}
+    # on to iteration 20, where contact refinement splits edges: the edit's frames are re-keyed twice
+    assert bpy.ops.ffmg.step_foil(iterations=5) == {"FINISHED"}
     faces = _triangles(foil)
-    np.testing.assert_allclose(_key(foil, k), edited, atol=1e-6)
-    for j in range(k, k + 4):
+    assert len(foil.data.vertices) > len(edited) and foil["ffmg_iterations"] == k + 5
+    np.testing.assert_allclose(_key(foil, k)[: len(edited)], edited, atol=1e-6)
+    for j in range(k, k + 6):
         _assert_promises(_key(foil, j), faces, points, f"at iteration {j}")
 
 
