@@ -329,3 +329,53 @@ def test_a_vertex_moved_onto_a_cloud_point_is_snapped_there(stored):
     assert new.fixed[v] and not state.fixed[v]
     np.testing.assert_allclose(new.to_cloud()[v], points[pt], rtol=0, atol=1e-13)
     _run_keeping_promises(new, points, 5)
+
+
+def _polycube(occupied, size):
+    """The boundary of a union of cubes (``occupied``: bool grid, cells of ``size``), as outward
+    triangles: each face between a full and an empty cell, two triangles, wound counter-clockwise
+    seen from the empty side."""
+    occ = np.pad(np.asarray(occupied, dtype=np.int8), 1)
+    n = np.array(occ.shape) + 1  # grid points per axis
+    quads = []
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        diff = np.diff(occ, axis=a)  # -1: full below, empty above (normal +a); +1: the other way
+        for sign in (-1, 1):
+            cells = np.argwhere(diff == sign)
+            base = cells.copy()
+            base[:, a] += 1  # the plane between the two cells
+            corners = []
+            for db, dc in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                p = base.copy()
+                p[:, b] += db
+                p[:, c] += dc
+                corners.append(np.ravel_multi_index(p.T, n))
+            q = np.stack(corners, axis=1)
+            quads.append(q if sign == -1 else q[:, ::-1])
+    q = np.concatenate(quads)
+    used, inverse = np.unique(q, return_inverse=True)
+    q = inverse.reshape(-1, 4)
+    vertices = (np.stack(np.unravel_index(used, n), axis=1) - 1) * size
+    faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    return vertices.astype(np.float64), faces
+
+
+def test_a_start_mesh_not_star_shaped_runs_under_the_general_guard():
+    """A U-shaped box around a U-shaped cloud: the inner walls of its arms face away from the
+    cloud's centre of mass, so the star guard cannot take it; the general guard keeps the promises."""
+    shape = np.zeros((12, 8, 4), dtype=bool)  # a U of 3×2 cubes of 4 cells each, 1 cube deep
+    shape[:, :4] = True
+    shape[:4, 4:] = shape[8:, 4:] = True
+    v, f = _polycube(shape, 0.25)
+    assert _closed_oriented(f) and _volume(v, f) == pytest.approx(5.0)
+    rng = np.random.default_rng(7)
+    cubes = np.array([[0, 0], [1, 0], [2, 0], [0, 1], [2, 1]])
+    points = np.concatenate([np.c_[rng.uniform(0.1, 0.9, (60, 2)) + k, rng.uniform(0.1, 0.9, 60)] for k in cubes])
+    c = points.mean(axis=0)
+    assert c[0] > 1 and c[1] < 1  # in the bottom's middle cube: the arms' inner walls face away from it
+    state = start(points, PARAMS, initial=(v, f))
+    _assert_promises(state.to_cloud(), state.faces, points)
+    _run_keeping_promises(state, points, 6)
+    assert any("general" in w for w in state.warnings)
+    assert _volume(state.to_cloud(), state.faces) < 5.0
