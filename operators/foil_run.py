@@ -8,10 +8,11 @@ from scripts and headless (``execute``) and modally from the UI (``invoke``: a w
 timer ticks it, a progress bar and the status bar show the iteration, Esc stops it and keeps
 what was done). Nothing is written to the file before ``finish``, so a refusal leaves no trace.
 
-Step Foil reads the foil as it stands: its last iteration's shape key through bmesh. If that is
-not the stored state (the user moved, subdivided, dissolved or filled in Edit Mode) the run goes
-on from the edited mesh (``continue_from``), which must keep the three promises; the edited shape
-replaces the last iteration's frame, the foil is re-meshed in triangles, and the new frames follow.
+Step Foil reads the foil as it stands: its last iteration's shape key, quads and n-gons
+triangulated through bmesh (``blender_io.shape_key_mesh``). If that is not the stored state (the
+user moved, subdivided, dissolved or filled in Edit Mode) the run goes on from the edited mesh
+(``continue_from``), which must keep the three promises; the edited shape replaces the last
+iteration's frame, the foil is re-meshed in triangles, and the new frames follow.
 Run Foil starts from ``scene.ffmg.start_object`` when it is set, checked the same way. A refused
 mesh changes nothing but the selection: the cloud's points outside it are selected.
 """

@@ -412,3 +412,31 @@ def test_run_foil_starts_from_an_earlier_foil(extension, clean_scene):
     for j in (0, 10):
         _assert_promises(_key(foil, j), faces, points, f"at iteration {j}")
     assert foil["ffmg_enclosed_fraction"] == 1.0 and foil["ffmg_self_intersections"] == 0
+
+
+def test_bad_start_meshes_and_foils_without_their_frames_are_refused(extension, clean_scene):
+    scene = clean_scene
+    scene.ffmg.subdivision_level = 1
+    scene.ffmg.deformation_max_iterations = 3
+    points = _blob(60)
+    cloud = _cloud(scene, points)
+    scene.ffmg.start_object = _cloud(scene, points * 3, name="Loose Points")  # a mesh without faces
+    bpy.context.view_layer.objects.active = cloud
+    objects = set(bpy.data.objects.keys())
+    with pytest.raises(RuntimeError, match="the start mesh is not a closed surface: it has 0 triangles"):
+        bpy.ops.ffmg.run_foil()
+    sphere = _uv_sphere(points.mean(axis=0), 10.0)
+    with _Editing(sphere) as bm:  # a hole in it
+        bmesh.ops.delete(bm, geom=bm.faces[:2], context="FACES_ONLY")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    scene.ffmg.start_object = sphere
+    bpy.context.view_layer.objects.active = cloud
+    with pytest.raises(RuntimeError, match="the start mesh is not closed: .* edges border a hole"):
+        bpy.ops.ffmg.run_foil()
+    assert set(bpy.data.objects.keys()) == objects | {sphere.name}
+    scene.ffmg.start_object = None
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    foil.shape_key_remove(foil.data.shape_keys.key_blocks[1])
+    with pytest.raises(RuntimeError, match="frames were changed: it has 3 shape keys for its 4 iterations"):
+        bpy.ops.ffmg.step_foil(iterations=1)
