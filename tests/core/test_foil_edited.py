@@ -127,6 +127,9 @@ def test_vertices_moved_outward_start_the_next_frame_and_the_rest_is_carried(sto
     for name in ("last_move", "damping", "snap_wait"):
         np.testing.assert_array_equal(new.motion[name][kept], state.motion[name][kept], err_msg=name)
     assert (new.motion["last_move"][moved] == 0).all() and (new.motion["damping"][moved] == 1).all()
+    guess = new.motion["solver_guess"]  # the implicit solve's first guess, held 3×V
+    np.testing.assert_array_equal(guess[:, kept], state.motion["solver_guess"][:, kept])
+    assert (guess[:, moved] == 0).all()
     # an edge keeps its rest length only where both its ends stayed
     e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
     touched = np.isin(e, moved).any(axis=1)
