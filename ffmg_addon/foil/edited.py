@@ -79,7 +79,8 @@ class MeshCheck:
         parts = []
         for sentence, where in self.problems:
             parts.append(sentence if where is None else f"{sentence} at {_fmt(where)}")
-        return "; ".join(parts)
+        text = "; ".join(parts)
+        return text[:1].upper() + text[1:]
 
 
 def _fmt(p) -> str:

@@ -423,7 +423,7 @@ def test_bad_start_meshes_and_foils_without_their_frames_are_refused(extension, 
     scene.ffmg.start_object = _cloud(scene, points * 3, name="Loose Points")  # a mesh without faces
     bpy.context.view_layer.objects.active = cloud
     objects = set(bpy.data.objects.keys())
-    with pytest.raises(RuntimeError, match="the start mesh is not a closed surface: it has 0 triangles"):
+    with pytest.raises(RuntimeError, match="The start mesh is not a closed surface: it has 0 triangles"):
         bpy.ops.ffmg.run_foil()
     sphere = _uv_sphere(points.mean(axis=0), 10.0)
     with _Editing(sphere) as bm:  # a hole in it
@@ -431,7 +431,7 @@ def test_bad_start_meshes_and_foils_without_their_frames_are_refused(extension, 
     bpy.ops.object.mode_set(mode="OBJECT")
     scene.ffmg.start_object = sphere
     bpy.context.view_layer.objects.active = cloud
-    with pytest.raises(RuntimeError, match="the start mesh is not closed: .* edges border a hole"):
+    with pytest.raises(RuntimeError, match="The start mesh is not closed: .* edges border a hole"):
         bpy.ops.ffmg.run_foil()
     assert set(bpy.data.objects.keys()) == objects | {sphere.name}
     scene.ffmg.start_object = None
