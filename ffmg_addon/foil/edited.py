@@ -4,7 +4,8 @@ Step Foil continues from the foil's mesh as it stands, and Run Foil can start fr
 mesh around the cloud. The guards keep the three promises only if the foil starts with them, so a
 given mesh is checked first (``check_mesh``: every cloud point inside or on it by generalized
 winding number, a closed consistently oriented 2-manifold with every vertex on a face and no face
-without area, no two faces that share no vertex intersecting) and refused with ``MeshRefused``,
+without area, no two faces meeting where they should not: anywhere if they share no vertex,
+beyond the edge or vertex they share if they do) and refused with ``MeshRefused``,
 whose message says which promise fails and where.
 
 A stored run is carried onto an edited mesh (``simulate.continue_from``): a vertex that is where a
@@ -23,12 +24,13 @@ from scipy.spatial import cKDTree
 
 from ..geometry import (
     FaceIndex,
+    adjacent_intersections,
     closest_points_on_mesh,
+    crossing_face_pairs,
     enclosed,
     intersecting_pairs_between,
     manifold_report,
     points_near_surface,
-    self_intersections,
     winding_number_brute,
 )
 from ..geometry.mesh import edge_face_counts, is_consistently_oriented
@@ -164,9 +166,10 @@ def check_mesh(vertices, faces, points, what: str = "the mesh", changed=None, ne
         return check
     index = FaceIndex(v, f)  # one broad phase for both tests
     if changed is None:
-        pairs = self_intersections(v, f, index=index)
+        pairs = crossing_face_pairs(v, f, index=index)
     else:
-        pairs = intersecting_pairs_between(v, f, changed, index=index)
+        pairs = np.concatenate([intersecting_pairs_between(v, f, changed, index=index), _folds(v, f, changed)])
+        pairs = np.unique(np.sort(pairs, axis=1), axis=0)  # a pair of two changed faces is found twice
     if len(pairs):
         where = v[f[pairs[0, 0]]].mean(axis=0)
         check.add(f"{what} intersects itself: {_count(len(pairs), 'pair', 'pairs')} of faces cross", where)
@@ -183,6 +186,16 @@ def check_mesh(vertices, faces, points, what: str = "the mesh", changed=None, ne
             p[out[far]],
         )
     return check
+
+
+def _folds(v, f, changed) -> np.ndarray:
+    """The pairs of faces sharing a vertex, one of them changed, that meet beyond what they share
+    (``adjacent_intersections`` on the changed faces and those around them)."""
+    touched = np.zeros(len(v), dtype=bool)
+    touched[f[changed].ravel()] = True
+    around = np.flatnonzero(touched[f].any(axis=1))
+    pairs = around[adjacent_intersections(v, f[around])]
+    return pairs[np.asarray(changed)[pairs].any(axis=1)] if len(pairs) else np.zeros((0, 2), np.int64)
 
 
 def _enclosed(v, f, p, tol: float, index) -> np.ndarray:

@@ -12,7 +12,7 @@ import pytest
 
 from ffmg_addon.foil import FoilParams, FoilState, MeshRefused, check_mesh, continue_from, start, step
 from ffmg_addon.foil.edited import differs
-from ffmg_addon.geometry import brute_force_intersections
+from ffmg_addon.geometry import adjacent_intersections, brute_force_intersections, crossing_face_pairs
 
 PARAMS = FoilParams(subdivision_level=2, deformation_max_iterations=200)
 # Blender's float32 coordinates: "on the surface" within this fraction of the largest coordinate
@@ -382,3 +382,27 @@ def test_a_start_mesh_not_star_shaped_runs_under_the_general_guard():
     _run_keeping_promises(state, points, 6)
     assert any("general" in w for w in state.warnings)
     assert _volume(state.to_cloud(), state.faces) < 5.0
+
+
+def test_a_fold_onto_a_neighbour_is_refused_as_the_whole_mesh_check_counts_it(stored):
+    """A vertex moved into the plane of the face across one of its edges folds its face flat onto
+    that one (they share the edge and overlap beyond it). The edit's check looks only around the
+    changed faces; it counts what the check of the whole mesh counts."""
+    points, state, x, f = _fresh(stored)
+    exact = state.to_cloud()  # the vertices the edit leaves keep these positions
+    d = _free_vertices_far_from_points(state, points, 1)[0]
+    tri = f[np.flatnonzero((f == d).any(axis=1))[0]]
+    k = int(np.flatnonzero(tri == d)[0])
+    a, b = tri[(k + 1) % 3], tri[(k + 2) % 3]
+    across = f[(f == a).any(axis=1) & (f == b).any(axis=1) & ~(f == d).any(axis=1)][0]
+    c = across[(across != a) & (across != b)][0]
+    y = x.copy()
+    y[d] = exact[a] + 0.5 * (exact[b] - exact[a]) + 0.3 * (exact[c] - 0.5 * (exact[a] + exact[b]))
+    z = exact.copy()
+    z[d] = y[d]
+    assert len(adjacent_intersections(z, f)) > 0  # a fold, which self_intersections leaves out
+    whole = check_mesh(z, f, points, "the edited foil")
+    n = len(crossing_face_pairs(z, f))
+    assert f"intersects itself: {n} pairs of faces cross" in whole.message()
+    with pytest.raises(MeshRefused, match=f"intersects itself: {n} pairs of faces cross"):
+        continue_from(state, points, y, f)
