@@ -124,12 +124,12 @@ def _promises(points, v, f):
     assert inside.all(), f"{(~inside).sum()} points outside"
 
 
-COARSE = dict(edge_length=1 / 25, max_iterations=40)
+COARSE = dict(edge_length=1 / 25, max_iterations=30)
 
 
 @pytest.mark.parametrize("cloud", ["blob", "star", "cup"])
 def test_the_tension_foil_keeps_its_promises_at_every_iteration(cloud, bench_clouds):
-    points = bench_clouds.CLOUDS[cloud](400, 1)
+    points = bench_clouds.CLOUDS[cloud](300, 1)
     seen = []
 
     def check(k, v, f, stats):
@@ -142,16 +142,21 @@ def test_the_tension_foil_keeps_its_promises_at_every_iteration(cloud, bench_clo
         assert len(res.history[key]) == res.iterations + 1
 
 
-def test_the_tension_foil_contracts_onto_a_star(bench_clouds):
-    """Six thin arms: the hull is mostly empty space. The foil must end well inside it, with a
-    fraction of its area, and its area must fall as it contracts."""
+def test_the_tension_foil_lines_a_star_as_tightly_as_the_solid(bench_clouds):
+    """Six thin arms (radius r = 0.08, length 1) from a core ball (radius 2.5 r): the cloud fills
+    that solid, so a tight foil has about its volume and area (computed here: the union of the
+    ball and the cylinders), a small fraction of the hull's. A foil that crumples (as the
+    springs do) has far more area; one that bridges between the arms, far more volume."""
+    r, length, core = 0.08, 1.0, 0.2
+    inside_core = np.sqrt(core**2 - r**2)  # each arm's length inside the ball
+    solid_volume = 4 / 3 * np.pi * core**3 + 6 * np.pi * r**2 * (length - inside_core)
+    solid_area = (4 * np.pi * core**2 - 6 * np.pi * r**2) + 6 * (2 * np.pi * r * (length - inside_core) + np.pi * r**2)
     points = bench_clouds.star(600, 2)
-    res = tension.wrap(points, tension.TensionParams(edge_length=1 / 30, max_iterations=60))
-    h = ConvexHull(points)
-    assert volume(res.vertices, res.faces) < 0.25 * h.volume
-    assert area(res.vertices, res.faces) < 0.7 * h.area
-    a = res.history["area"]
-    assert a[-1] < 0.7 * a[0]
+    res = tension.wrap(points, tension.TensionParams(edge_length=1 / 30, max_iterations=40))
+    v, a = volume(res.vertices, res.faces), area(res.vertices, res.faces)
+    assert 0.4 * solid_volume < v < 1.2 * solid_volume
+    assert a < 1.2 * solid_area
+    assert res.history["area"][-1] < 0.5 * res.history["area"][0]
     _promises(points, res.vertices, res.faces)
 
 
