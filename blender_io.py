@@ -9,6 +9,7 @@ import bmesh  # the extension runs inside Blender: bpy is loaded before this imp
 import bpy
 import numpy as np
 
+from .ffmg_addon.optics.mesh_trace import faceted_fraction
 from .ffmg_addon.optics.trace import transform_points
 from .operators import compat
 
@@ -239,6 +240,8 @@ class MirrorGeometry:
         nw = normals @ np.linalg.inv(m3)  # normals map by the inverse transpose
         self.normals = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-300)
         self.faces = np.arange(3 * nt, dtype=np.int64).reshape(-1, 3)
+        # Corner normals follow the shading: a curved mesh left flat-shaded is traced as facets.
+        self.faceted = faceted_fraction(tri_v, normals)
 
 
 def frame_selected(context) -> bool:

@@ -122,7 +122,7 @@ def mirror_of(context, obj, use_bvh: bool = True):
         return mirror_surface_of(obj), matrix, None
     geo = MirrorGeometry(obj, context.evaluated_depsgraph_get())
     mesh = MeshMirror(
-        geo.vertices, geo.faces, geo.normals, geo.segment, geo.local_vertices, geo.matrix, f"'{obj.name}'"
+        geo.vertices, geo.faces, geo.normals, geo.segment, geo.local_vertices, geo.matrix, f"'{obj.name}'", geo.faceted
     )
     mesh.check()
     return mesh, matrix, BVHIntersector(geo) if use_bvh else None
@@ -176,6 +176,8 @@ STAT_KEYS = (
     "cell_size",
     "trace_seconds",
     "grid_seconds",
+    "faceted_fraction",
+    "grid_clipped",
 )
 
 
@@ -185,6 +187,19 @@ def store_stats(target, stats):
             target[f"ffmg_{key}"] = stats[key]
     target["ffmg_grid_shape"] = list(stats.get("grid_shape", ()))
     target["ffmg_trace_path"] = stats.get("path", "")
+
+
+def cast_notes(stats) -> list[str]:
+    """What the user should know about a cast that went through: facets, a cut focal body."""
+    notes = []
+    faceted = stats.get("faceted_fraction", 0.0)
+    if faceted > 0.5:
+        notes.append("traced as flat facets: Shade Smooth to interpolate normals")
+    elif faceted > 0:
+        notes.append(f"{100 * faceted:.0f}% of the faces traced as flat facets: Shade Smooth to interpolate normals")
+    if stats.get("grid_clipped"):
+        notes.append("the grid's boundary still has cells at the floor (the focal body is cut there): raise the floor")
+    return notes
 
 
 class FFMG_OT_cast_rays(bpy.types.Operator):
@@ -298,10 +313,11 @@ class FFMG_OT_cast_rays(bpy.types.Operator):
         make_active(context, cloud)
         frame_selected(context)  # in a window: the focal body fills the view, not a speck in it
         s = result.stats
+        notes = cast_notes(s)
         self.report(
-            {"INFO"},
+            {"WARNING"} if notes else {"INFO"},
             f"Traced {s['rays']:,} rays ({path}), {100 * s['hit_fraction']:.1f}% hit; "
-            f"{s['cells_in_body']:,} cells at ≥ {s['density_floor']} rays",
+            f"{s['cells_in_body']:,} cells at ≥ {s['density_floor']} rays" + "".join(f"; {n}" for n in notes),
         )
         return {"FINISHED"}
 

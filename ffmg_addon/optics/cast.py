@@ -17,7 +17,7 @@ from functools import partial
 import numpy as np
 
 from .errors import OpticsError
-from .grid import DensityGrid, FocalBody, convergence_bounds, density_grid, focal_body, make_grid
+from .grid import DensityGrid, FocalBody, convergence_bounds, density_floor, fitted_density, focal_body
 from .mesh_trace import MeshTracer
 from .params import RayParams
 from .rebounce import MirrorBound
@@ -82,6 +82,7 @@ class MeshMirror:
     local_vertices: np.ndarray | None = None
     matrix: np.ndarray | None = None
     name: str = "The mirror"
+    faceted: float = 0.0  # fraction of triangles shaded flat on a curved surface (mesh_trace.faceted_fraction)
 
     def check(self) -> None:
         if len(self.faces) == 0:
@@ -125,7 +126,10 @@ def cast(mirror, params: RayParams | None = None, extra_sources=(), box=None, in
     params = params or RayParams()
     t0 = time.perf_counter()
     records, path = trace_mirror(mirror, params, extra_sources, intersector, matrix)
-    return _finish(records, params, box, {"path": path}, t0)
+    stats = {"path": path}
+    if isinstance(mirror, MeshMirror):
+        stats["faceted_fraction"] = float(mirror.faceted)
+    return _finish(records, params, box, stats, t0)
 
 
 def check_params(params: RayParams, extra_sources=()) -> int:
@@ -201,8 +205,10 @@ def _finish(records, params, box, stats, t0):
     if not records.valid.any():
         raise OpticsError("No ray hit the mirror: check that the light falls on its reflecting side")
     lo, hi = box if box is not None else convergence_bounds(records, params.grid_padding)
-    grid = make_grid(lo, hi, params.grid_resolution, params.max_memory_mb)
-    dg = density_grid(records, grid, params.count_incoming, params.max_memory_mb)
+    floor = density_floor(len(records), params.min_density)
+    # A given box is the user's; the automatic one grows until it holds every cell at the floor.
+    dg, grown, clipped = fitted_density(records, lo, hi, params, floor, grow=box is None)
+    grid = dg.grid
     fb = focal_body(dg.counts, grid, len(records), params.min_density, params.layer_count, params.layer_spacing)
     t2 = time.perf_counter()
     stats.update(
@@ -213,6 +219,8 @@ def _finish(records, params, box, stats, t0):
         grid_shape=list(grid.shape),
         cell_size=grid.cell,
         grid_lo=grid.lo.tolist(),
+        grid_grown=grown,
+        grid_clipped=clipped,
         cells_in_body=len(fb.density),
         density_floor=fb.floor,
         max_density=int(dg.counts.max()),

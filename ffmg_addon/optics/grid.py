@@ -297,6 +297,48 @@ def density_grid(
     return DensityGrid(grid, counts)
 
 
+# The automatic box grows by whole cells (same lattice, same cell size, so counts inside stay
+# exactly what they were) on every side whose boundary layer holds a cell at or above the floor:
+# a box that cuts a sphere's caustic ring gives the round focal body a square footprint.
+GROW_ROUNDS = 8
+GROW_LIMIT = 4  # the grown grid's longest side, at most this many times the requested resolution
+
+
+def boundary_growth(counts, floor: int) -> np.ndarray:
+    """Cells to add (3 × 2: per axis, below and above) so the boundary layers come under ``floor``.
+
+    A side whose outermost layer has a cell at or above the floor gains a quarter of the
+    grid's cells along that axis (at least two)."""
+    counts = np.asarray(counts)
+    add = np.zeros((3, 2), dtype=np.int64)
+    for a in range(3):
+        n = counts.shape[a]
+        step = max(2, int(np.ceil(n / 4)))
+        for side, index in ((0, 0), (1, n - 1)):
+            if np.take(counts, index, axis=a).max(initial=0) >= floor:
+                add[a, side] = step
+    return add
+
+
+def fitted_density(records, lo, hi, params, floor: int, grow: bool = True):
+    """(DensityGrid, rounds grown, clipped) on the box [lo, hi] made into a grid, grown (with
+    ``grow``) until no boundary cell reaches the floor; ``clipped`` says the boundary still
+    had such cells when growing stopped (GROW_ROUNDS, GROW_LIMIT or the memory limit)."""
+    grid = make_grid(lo, hi, params.grid_resolution, params.max_memory_mb)
+    limit = GROW_LIMIT * max(int(params.grid_resolution), max(grid.shape))
+    for rounds in range(GROW_ROUNDS + 1):
+        dg = density_grid(records, grid, params.count_incoming, params.max_memory_mb)
+        add = boundary_growth(dg.counts, floor)
+        if not add.any():
+            return dg, rounds, False
+        shape = np.asarray(grid.shape) + add.sum(axis=1)
+        too_big = grid_memory_bytes(shape) / 2**20 > params.max_memory_mb or shape.max() > limit
+        if not grow or rounds == GROW_ROUNDS or too_big:
+            return dg, rounds, True
+        grid = GridSpec(grid.lo - add[:, 0] * grid.cell, grid.cell, tuple(int(x) for x in shape))
+    raise AssertionError("unreachable")  # the loop returns on its last round
+
+
 @dataclass
 class FocalBody:
     centers: np.ndarray  # (N, 3) cell centres

@@ -204,3 +204,31 @@ def trace_mesh(vertices, faces, origins, dirs, vertex_normals=None, segment=None
 
     tracer = MeshTracer(vertices, faces, vertex_normals, segment, smooth)
     return trace(tracer.intersector(), origins, dirs, max_bounces)
+
+
+def faceted_fraction(corner_vertex, corner_normals, tol_deg: float = 0.01) -> float:
+    """The fraction of triangles shaded flat on a curved surface: their three corner normals
+    agree, yet at one of their vertices another triangle's corner normal points elsewhere.
+
+    ``corner_vertex`` (3F,) holds each corner's vertex index and ``corner_normals`` (3F × 3)
+    its normal, three corners per triangle in order. A flat plate shaded flat is not faceted
+    (its normals agree everywhere); a sphere left with Blender's default flat shading is, whole.
+    """
+    vid = np.asarray(corner_vertex, dtype=np.int64).ravel()
+    n = np.asarray(corner_normals, dtype=float).reshape(-1, 3)
+    if len(vid) == 0 or len(vid) % 3:
+        return 0.0
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    cos_tol = np.cos(np.radians(tol_deg))
+    tri = n.reshape(-1, 3, 3)
+    flat = (np.einsum("ij,ij->i", tri[:, 0], tri[:, 1]) >= cos_tol) & (
+        np.einsum("ij,ij->i", tri[:, 0], tri[:, 2]) >= cos_tol
+    )
+    # A vertex is a crease when its corners' normals differ: the least cosine to their mean.
+    nv = int(vid.max()) + 1
+    mean = np.stack([np.bincount(vid, weights=n[:, k], minlength=nv) for k in range(3)], axis=1)
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
+    least = np.ones(nv)
+    np.minimum.at(least, vid, np.einsum("ij,ij->i", n, mean[vid]))
+    crease = least < np.cos(np.radians(tol_deg / 2))
+    return float(np.mean(flat & crease[vid].reshape(-1, 3).any(axis=1)))

@@ -395,3 +395,18 @@ def test_csv_summary_and_user_box(clean_scene, tmp_path):
     with pytest.raises(RuntimeError, match="no object named"):
         _activate(mirror)
         bpy.ops.ffmg.cast_rays(box_object="nope")
+
+
+def test_a_flat_shaded_mesh_is_traced_as_facets_and_said_so(clean_scene, capfd):
+    _settings(clean_scene, 5000, 16)
+    mirror = _add_mirror()
+    del mirror["ffmg_mirror"]  # a plain mesh, shaded smooth by Add Mirror
+    assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
+    assert mirror["ffmg_faceted_fraction"] == 0.0
+    assert "flat facets" not in capfd.readouterr().out
+    mirror.data.polygons.foreach_set("use_smooth", [False] * len(mirror.data.polygons))  # Shade Flat
+    mirror.data.update()
+    _activate(mirror)
+    assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
+    assert mirror["ffmg_faceted_fraction"] > 0.9  # (the faces around the pole are nearly coplanar)
+    assert "traced as flat facets: Shade Smooth to interpolate normals" in capfd.readouterr().out

@@ -154,3 +154,25 @@ def test_rebounce_bound_refuses_meshes_off_their_hull():
     pts = np.concatenate([ring, [[0, 0, 1.0], [0, 0, -1.0]]])
     faces = [[i, (i + 1) % 8, 8] for i in range(8)] + [[(i + 1) % 8, i, 9] for i in range(8)]
     assert MirrorBound.build(pts, np.array(faces)) is None
+
+
+def _corners(v, f, normals_per_corner):
+    return f.ravel(), normals_per_corner.reshape(-1, 3)
+
+
+def test_faceted_fraction_tells_flat_shading_on_a_curve_from_smooth_and_from_a_plate():
+    from ffmg_addon.optics.mesh_trace import faceted_fraction
+
+    v, f, _ = mirror_mesh(MirrorSurface("SPHERICAL", 2.0, 1.0), resolution=12)
+    flat = np.repeat(face_normals(v, f), 3, axis=0)  # every corner its face's normal
+    centre = np.array([0.0, 0.0, 2.0])
+    exact = (centre - v) / np.linalg.norm(centre - v, axis=1, keepdims=True)  # the sphere's own normals
+    assert faceted_fraction(*_corners(v, f, flat)) == 1.0
+    assert faceted_fraction(*_corners(v, f, exact[f])) == 0.0
+    # A flat plate shaded flat: every normal agrees, nothing is faceted.
+    plate = v * [1.0, 1.0, 0.0]
+    assert faceted_fraction(*_corners(plate, f, np.repeat(face_normals(plate, f), 3, axis=0))) == 0.0
+    # Half the faces flat-shaded: those touching a crease count (at least the half made flat).
+    half = exact[f].copy()
+    half[: len(f) // 2] = np.repeat(face_normals(v, f[: len(f) // 2]), 3, axis=0).reshape(-1, 3, 3)
+    assert 0.5 <= faceted_fraction(*_corners(v, f, half)) < 1.0

@@ -1,0 +1,71 @@
+"""The automatic grid holds the whole focal body: a sphere's round body is not cut square.
+
+The truth is a grid on the same lattice (same cell size and cell walls) but three times as
+wide on every side, counted independently: every cell there at or above the floor must be
+in the focal body, and the body's footprint must be round, not the square a cut box makes.
+"""
+
+import numpy as np
+import pytest
+
+from ffmg_addon.mirrors import MirrorSurface
+from ffmg_addon.optics.cast import cast_surface
+from ffmg_addon.optics.grid import boundary_growth, density_floor, density_grid
+from ffmg_addon.optics.params import RayParams
+from ffmg_addon.optics.traversal import GridSpec
+
+SPHERE = MirrorSurface("SPHERICAL", 2.0, 1.5)  # the demo's mirror: its caustic ring lies at z ≈ 0.92
+
+CASES = [(32, 0.01, 100_000), (24, 0.005, 200_000), (48, 0.02, 50_000), (16, 0.01, 100_000)]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: f"{c[0]}cells-{c[1]:g}floor")
+def cast(request):
+    res, floor, rays = request.param
+    return cast_surface(SPHERE, params=RayParams(ray_count=rays, grid_resolution=res, min_density=floor))
+
+
+def test_every_cell_at_the_floor_is_in_the_body(cast):
+    g = cast.density.grid
+    pad = np.asarray(g.shape)  # as many cells again on each side: three times as wide
+    big = GridSpec(g.lo - pad * g.cell, g.cell, tuple(int(x) for x in 3 * pad))
+    counts = density_grid(cast.records, big).counts
+    floor = density_floor(len(cast.records), cast.stats["density_floor"] / len(cast.records))
+    assert floor == cast.body.floor
+    want = big.centers(np.flatnonzero(counts.ravel() >= floor))
+    assert len(want) == len(cast.body.centers)
+    # The same cell centres (the lattices coincide; centres agree to rounding).
+    a = np.round((want - g.lo) / g.cell - 0.5).astype(int)
+    b = np.round((cast.body.centers - g.lo) / g.cell - 0.5).astype(int)
+    assert {tuple(x) for x in a} == {tuple(x) for x in b}
+    assert not boundary_growth(cast.density.counts, floor).any()
+    assert cast.stats["grid_clipped"] is False
+
+
+def test_the_footprint_is_round(cast):
+    # A box cut at the caustic ring leaves a square footprint: √2 farther along the diagonals
+    # than along x and y. A round body reaches as far in every direction, up to the lattice:
+    # a cube catches rays crossing it sideways in proportion to |dx| + |dy| + |dz|, at most
+    # (0.69·√2 + 0.72)/(0.69 + 0.72) = 1.20 more along a diagonal for the marginal rays (44° off
+    # the axis), and the cells' centres sit up to a cell off the true edge.
+    c, cell = cast.body.centers, cast.density.grid.cell
+    ang = np.degrees(np.arctan2(c[:, 1], c[:, 0]))
+    rad = np.hypot(c[:, 0], c[:, 1])
+    reach = []
+    for a0 in range(-180, 180, 45):
+        near = np.abs((ang - a0 + 180) % 360 - 180) < 10
+        reach.append(rad[near].max())
+    axial, diagonal = np.array(reach[0::2]), np.array(reach[1::2])
+    assert axial.max() - axial.min() <= 1.01 * cell * np.sqrt(2)  # the four axes alike
+    assert diagonal.max() - diagonal.min() <= 1.01 * cell * np.sqrt(2)
+    assert diagonal.mean() / axial.mean() < 1.2 + 0.5 * cell / axial.mean()  # a square: 1.41
+
+
+def test_a_given_box_is_kept_and_said_to_cut():
+    params = RayParams(ray_count=20_000, grid_resolution=16, min_density=0.01)
+    lo, hi = np.array([-0.01, -0.01, 0.9]), np.array([0.01, 0.01, 1.0])
+    r = cast_surface(SPHERE, params=params, box=(lo, hi))
+    assert r.stats["grid_grown"] == 0 and r.stats["grid_clipped"] is True
+    g = r.density.grid  # the box as given, in whole cells of 0.1/16 centred on it
+    assert g.shape == (4, 4, 16)
+    assert np.allclose(g.lo + g.hi, lo + hi) and g.cell == pytest.approx(0.1 / 16)
