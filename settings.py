@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 
 import bpy
+import numpy as np
 from bpy.props import (
     BoolProperty,
     CollectionProperty,
@@ -22,6 +23,7 @@ from bpy.props import (
 )
 
 from .ffmg_addon.foil.params import FoilParams
+from .ffmg_addon.optics.errors import OpticsError
 from .ffmg_addon.optics.params import RayParams
 from .ffmg_addon.optics.sources import Source
 
@@ -55,11 +57,23 @@ def _property(name, default, meta):
     raise TypeError(f"No Blender property for {name!r} of type {type(default).__name__}")
 
 
+def _is_sun(self, obj) -> bool:
+    return obj.type == "LIGHT" and obj.data.type == "SUN"
+
+
 def _annotations():
     out = {}
     for cls in PARAM_CLASSES:
         for f in dataclasses.fields(cls):
             out[f.name] = _property(f.name, f.default, dict(f.metadata))
+    out["source_object"] = PointerProperty(
+        type=bpy.types.Object,
+        poll=_is_sun,
+        name="Sun Lamp",
+        description="A Sun lamp as the light: its beam (along the lamp's local −Z) is fixed in the world, so moving "
+        "the mirror does not move the light, and its Angle spreads the rays over the sun's disc. Empty: the beam "
+        "runs along the mirror's local −Z",
+    )
     return out
 
 
@@ -127,6 +141,13 @@ class FFMG_PG_source(bpy.types.PropertyGroup):
         max=360.0,
         description="Direction of the tilt around the axis, counter-clockwise from the mirror's local +X (degrees)",
     )
+    lamp: PointerProperty(
+        type=bpy.types.Object,
+        poll=_is_sun,
+        name="Lamp",
+        description="A Sun lamp whose direction and angle this beam takes (fixed in the world); empty: the field "
+        "angle and azimuth, in the mirror's frame",
+    )
     ray_count: IntProperty(
         name="Rays",
         default=10000,
@@ -137,10 +158,33 @@ class FFMG_PG_source(bpy.types.PropertyGroup):
     )
 
 
+def lamp_source(obj, ray_count: int, replaces_axis: bool = False) -> Source:
+    """The world-fixed beam of a Sun lamp: along its local −Z, spread over its ``angle``."""
+    if obj.type != "LIGHT" or obj.data.type != "SUN":
+        raise OpticsError(f"'{obj.name}' is not a Sun lamp: only a Sun lamp's light is collimated")
+    m = np.array(obj.matrix_world, dtype=float)
+    d = -m[:3, 2]
+    n = float(np.linalg.norm(d))
+    if not np.isfinite(n) or n == 0:
+        raise OpticsError(f"The Sun lamp '{obj.name}' has no direction (a zero or non-finite scale)")
+    angle = float(np.degrees(obj.data.angle))
+    return Source(int(ray_count), angular_diameter=angle, world_direction=tuple(d / n), replaces_axis=replaces_axis)
+
+
 def extra_sources(scene) -> list[Source]:
-    """The scene's off-axis sources as core Source objects."""
-    coll = getattr(scene, "ffmg_sources", None) or ()
-    return [Source(int(s.ray_count), float(s.field_angle), float(s.azimuth)) for s in coll]
+    """The scene's sources besides the default on-axis beam, as core Source objects: the Sun lamp
+    ``scene.ffmg.source_object`` first (it replaces the on-axis beam), then the off-axis list
+    (an entry with a lamp takes its direction and angle from the lamp)."""
+    out = []
+    lamp = getattr(scene.ffmg, "source_object", None)
+    if lamp is not None:
+        out.append(lamp_source(lamp, scene.ffmg.ray_count, replaces_axis=True))
+    for s in getattr(scene, "ffmg_sources", None) or ():
+        if getattr(s, "lamp", None) is not None:
+            out.append(lamp_source(s.lamp, s.ray_count))
+        else:
+            out.append(Source(int(s.ray_count), float(s.field_angle), float(s.azimuth)))
+    return out
 
 
 _classes = (FFMG_SceneSettings, FFMG_PG_source)

@@ -14,7 +14,7 @@ class FFMG_PT_rays(FFMGPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = split_layout(self.layout)
-        draw_props(layout, context.scene.ffmg, ("ray_count", "grid_resolution", "min_density"))
+        draw_props(layout, context.scene.ffmg, ("ray_count", "grid_resolution", "min_density", "source_object"))
         col = layout.column(align=True)
         draw_operator(col, "ffmg.cast_rays", icon="LIGHT_SUN")
         draw_operator(col, "ffmg.add_detector", icon="MESH_PLANE")

@@ -63,6 +63,9 @@ class FFMG_PT_rays_sources(RaysSubPanel, bpy.types.Panel):
         col = row.column(align=True)
         draw_operator(col, "ffmg.add_source", icon="ADD", text="")
         draw_operator(col, "ffmg.remove_source", icon="REMOVE", text="")
+        i = scene.ffmg_source_index
+        if 0 <= i < len(scene.ffmg_sources):  # the selected beam may follow a Sun lamp instead
+            layout.prop(scene.ffmg_sources[i], "lamp")
 
 
 def _fmt(v, digits=6):

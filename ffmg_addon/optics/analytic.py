@@ -140,7 +140,7 @@ def validation_summary(records, surface, matrix=None) -> dict:
     R = surface.radius_of_curvature
     origin, hit, direction, path = _local(records, matrix)
     first = path[:, 0] if path is not None else hit
-    v = np.asarray(records.valid, dtype=bool)
+    v = np.array(records.valid, dtype=bool)  # a copy: the records are exported after this
     if getattr(records, "bounces", None) is not None:
         v &= np.asarray(records.bounces) == 1
     inc = first - origin

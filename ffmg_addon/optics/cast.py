@@ -139,7 +139,9 @@ def check_params(params: RayParams, extra_sources=()) -> int:
     problems = validate(params)
     if problems:
         raise OpticsError("; ".join(problems))
-    total = int(params.ray_count) + sum(int(s.ray_count) for s in extra_sources)
+    extra_sources = list(extra_sources)
+    axis = 0 if extra_sources and extra_sources[0].replaces_axis else int(params.ray_count)  # a lamp replaces it
+    total = axis + sum(int(s.ray_count) for s in extra_sources)
     check_memory(tracing_bytes(total), f"Tracing {total:,} rays", params.max_memory_mb)
     return total
 
@@ -253,7 +255,7 @@ def trace_mesh_world(
     m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
     rays = make_rays(
         aperture_for_points(local_points),
-        default_sources(params.ray_count, extra_sources),
+        default_sources(params.ray_count, extra_sources, m),
         params.sampling,
         params.seed,
     )
@@ -315,7 +317,10 @@ def trace_surface_world(surface, matrix=None, params: RayParams | None = None, e
     check_params(params, extra_sources)
     surface.validate()
     rays = make_rays(
-        aperture_for_surface(surface), default_sources(params.ray_count, extra_sources), params.sampling, params.seed
+        aperture_for_surface(surface),
+        default_sources(params.ray_count, extra_sources, matrix),
+        params.sampling,
+        params.seed,
     )
     world = matrix is not None and not np.array_equal(np.asarray(matrix, dtype=float), np.eye(4))
     if world and similarity_scale(matrix) is None:

@@ -35,16 +35,72 @@ def _halves(fn, n: int) -> None:
 
 @dataclass(frozen=True)
 class Source:
-    """A collimated beam: field angle and azimuth in degrees, and its own ray count."""
+    """A collimated beam: field angle and azimuth in degrees, and its own ray count.
+
+    ``world_direction`` (a unit 3-vector, or None) fixes the beam in the world instead: a Sun
+    lamp's. ``local_sources`` turns it into the mirror's field angle and azimuth before the
+    rays are made. ``angular_diameter`` (degrees, 0: a point at infinity) spreads each ray's
+    direction uniformly over a disc of that angular size about the beam's, as the real sun
+    (0.53°). ``replaces_axis`` puts this beam in place of the default on-axis one."""
 
     ray_count: int
     field_angle: float = 0.0  # degrees from the mirror axis
     azimuth: float = 0.0  # degrees, counter-clockwise from local +X
+    angular_diameter: float = 0.0  # degrees
+    world_direction: tuple | None = None
+    replaces_axis: bool = False
 
     @property
     def direction(self) -> np.ndarray:
         a, p = np.radians(self.field_angle), np.radians(self.azimuth)
         return -np.array([np.sin(a) * np.cos(p), np.sin(a) * np.sin(p), np.cos(a)])
+
+
+def source_along(direction, ray_count: int, angular_diameter: float = 0.0, **kw) -> Source:
+    """The Source travelling along ``direction`` in the mirror's local frame."""
+    d = np.asarray(direction, dtype=float)
+    n = float(np.linalg.norm(d))
+    if not np.isfinite(n) or n == 0:
+        raise OpticsError("A source's direction must be a finite, non-zero vector")
+    d = d / n
+    alpha = float(np.degrees(np.arccos(np.clip(-d[2], -1.0, 1.0))))
+    phi = float(np.degrees(np.arctan2(-d[1], -d[0]))) if alpha > 0 else 0.0
+    return Source(int(ray_count), alpha, phi, float(angular_diameter), **kw)
+
+
+def local_sources(sources, matrix=None) -> list[Source]:
+    """Every source in the mirror's local frame: a world-fixed beam (``world_direction``) is
+    turned by the inverse of the mirror's rotation (``matrix``, local to world; None: identity)."""
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=float)
+    inv = None
+    out = []
+    for s in sources:
+        if s.world_direction is None:
+            out.append(s)
+            continue
+        if inv is None:
+            inv = np.linalg.inv(m[:3, :3])
+        d = inv @ np.asarray(s.world_direction, dtype=float)  # directions map by the linear part
+        out.append(source_along(d, s.ray_count, s.angular_diameter, replaces_axis=s.replaces_axis))
+    return out
+
+
+def disc_directions(d, n: int, angular_diameter: float, seed: int = 0, stream: int = 0) -> np.ndarray:
+    """n unit directions spread uniformly (in solid angle) over the cone of ``angular_diameter``
+    degrees about the unit direction d: cos θ uniform on [cos(β/2), 1], azimuth uniform."""
+    d = np.asarray(d, dtype=float)
+    d = d / np.linalg.norm(d)
+    half = np.radians(angular_diameter) / 2
+    rng = np.random.default_rng([int(seed), int(stream), 1])  # apart from the pupil's stream
+    u = rng.random((n, 2))
+    cos_t = 1.0 - u[:, 0] * (1.0 - np.cos(half))
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
+    psi = 2 * np.pi * u[:, 1]
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    return cos_t[:, None] * d + (sin_t * np.cos(psi))[:, None] * e1 + (sin_t * np.sin(psi))[:, None] * e2
 
 
 @dataclass(frozen=True)
@@ -248,9 +304,14 @@ def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int =
     origins, dirs, ids = [], [], []
     for i, s in enumerate(sources):
         d = s.direction
-        if d[2] >= -1e-9:
+        if s.world_direction is not None:
+            raise OpticsError("A world-fixed source must be turned into the mirror's frame first (local_sources)")
+        if not np.isfinite(s.angular_diameter) or not 0 <= s.angular_diameter < 10:
+            raise OpticsError(f"Source {i}'s angular diameter must be between 0° and 10°, got {s.angular_diameter:g}°")
+        if d[2] >= -1e-9 or s.field_angle + s.angular_diameter / 2 >= 90:
             raise OpticsError(
-                f"Source {i} has a field angle of {s.field_angle:g}°: it must be below 90° to reach the mirror"
+                f"Source {i} arrives {s.field_angle:g}° off the mirror's axis: it must be below 90° to reach the "
+                "mirror's reflecting side"
             )
         aspect = aperture.half_y / aperture.half_x
         if aperture.hull is None:
@@ -261,8 +322,12 @@ def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int =
         p = np.empty((len(xy), 3))
         p[:, :2] = xy
         p[:, 2] = aperture.z_rim
+        if s.angular_diameter > 0:  # each ray its own direction within the source's disc
+            d = disc_directions(d, len(p), s.angular_diameter, seed, i)
+            t = ((aperture.z_start - aperture.z_rim) / (-d[:, 2]))[:, None]
+        else:
+            t = (aperture.z_start - aperture.z_rim) / (-d[2])
         # Back along −d from the rim plane up to the start plane.
-        t = (aperture.z_start - aperture.z_rim) / (-d[2])
         origins.append(p - t * d)
         dirs.append(np.broadcast_to(d, p.shape))
         ids.append(np.full(len(p), i, dtype=np.int32))
@@ -271,6 +336,11 @@ def make_rays(aperture: Aperture, sources, sampling: str = "RANDOM", seed: int =
     return RaySet(np.concatenate(origins), np.ascontiguousarray(np.concatenate(dirs)), np.concatenate(ids))
 
 
-def default_sources(ray_count: int, extra=()) -> list[Source]:
-    """The on-axis beam of ``ray_count`` rays followed by any extra (off-axis) sources."""
-    return [Source(int(ray_count))] + list(extra)
+def default_sources(ray_count: int, extra=(), matrix=None) -> list[Source]:
+    """The on-axis beam of ``ray_count`` rays followed by any extra (off-axis) sources, in the
+    mirror's local frame (``matrix``: local to world, for world-fixed sources). A first extra
+    source that ``replaces_axis`` (a Sun lamp) takes the on-axis beam's place."""
+    extra = list(extra)
+    if extra and extra[0].replaces_axis:
+        return local_sources(extra, matrix)
+    return [Source(int(ray_count))] + local_sources(extra, matrix)

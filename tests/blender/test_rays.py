@@ -410,3 +410,57 @@ def test_a_flat_shaded_mesh_is_traced_as_facets_and_said_so(clean_scene, capfd):
     assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
     assert mirror["ffmg_faceted_fraction"] > 0.9  # (the faces around the pole are nearly coplanar)
     assert "traced as flat facets: Shade Smooth to interpolate normals" in capfd.readouterr().out
+
+
+def _sun(rotation_deg=(0.0, 0.0, 0.0), angle_deg=0.0):
+    data = bpy.data.lights.new("Sun", type="SUN")
+    data.angle = math.radians(angle_deg)
+    lamp = bpy.data.objects.new("Sun", data)
+    bpy.context.scene.collection.objects.link(lamp)
+    lamp.rotation_euler = [math.radians(a) for a in rotation_deg]
+    bpy.context.view_layer.update()
+    return lamp
+
+
+def test_a_sun_lamp_fixes_the_beam_in_the_world(clean_scene, tmp_path):
+    _settings(clean_scene, 3000, 16)
+    mirror = _add_mirror("PARABOLIC")
+    lamp = _sun((4.0, -3.0, 0.0))  # a few degrees off the mirror's axis
+    clean_scene.ffmg.source_object = lamp
+    beam = -np.array(lamp.matrix_world)[:3, 2]
+    path = tmp_path / "sun.npz"
+    for turn in (0.0, 6.0):  # tilting the mirror leaves the light where it was
+        mirror.rotation_euler = (math.radians(turn), 0.0, 0.0)
+        bpy.context.view_layer.update()
+        _activate(mirror)
+        assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+        with np.load(path) as z:
+            o, hit, d, valid = z["origin"], z["hit"], z["direction"], z["valid"]
+        assert valid.all() and len(o) == 3000
+        inc = (hit - o) / np.linalg.norm(hit - o, axis=1, keepdims=True)
+        np.testing.assert_allclose(inc, np.tile(beam, (len(o), 1)), atol=1e-9)
+        # The law of reflection with the paraboloid's own normal, in the mirror's frame.
+        m = np.array(mirror.matrix_world)
+        loc = (hit - m[:3, 3]) @ m[:3, :3]
+        n = np.stack([-loc[:, 0] / R, -loc[:, 1] / R, np.ones(len(loc))], axis=1)
+        n = (n / np.linalg.norm(n, axis=1, keepdims=True)) @ m[:3, :3].T
+        want = inc - 2 * np.einsum("ij,ij->i", inc, n)[:, None] * n
+        np.testing.assert_allclose(d, want, atol=1e-6)  # Blender's matrices are float32
+
+
+def test_the_sun_lamps_angle_spreads_the_rays_and_a_lamp_behind_is_refused(clean_scene, tmp_path):
+    _settings(clean_scene, 20000, 16)
+    mirror = _add_mirror("PARABOLIC")
+    clean_scene.ffmg.source_object = _sun(angle_deg=0.53)
+    path = tmp_path / "sun.npz"
+    assert bpy.ops.ffmg.cast_rays(export_path=str(path)) == {"FINISHED"}
+    with np.load(path) as z:
+        inc = z["hit"] - z["origin"]
+    off = np.degrees(np.arccos(-inc[:, 2] / np.linalg.norm(inc, axis=1)))
+    assert 0.99 * 0.265 < off.max() <= 0.265 + 1e-6
+    clean_scene.ffmg.source_object = _sun((180.0, 0.0, 0.0))  # shining up, at the mirror's back
+    _activate(mirror)
+    n_objects = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="90°"):
+        bpy.ops.ffmg.cast_rays()
+    assert len(bpy.data.objects) == n_objects
