@@ -244,6 +244,24 @@ class MirrorGeometry:
         self.faceted = faceted_fraction(tri_v, normals)
 
 
+class JoinedGeometry:
+    """Several MirrorGeometry (a mirror and its segments) as one: world triangles, corner normals,
+    a segment id per triangle (``segments[i]`` for the i-th part), local to ``matrix``."""
+
+    def __init__(self, parts, segments, matrix):
+        parts = list(parts)
+        counts = [len(g.vertices) for g in parts]
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.matrix = np.asarray(matrix, dtype=float)
+        self.vertices = np.concatenate([g.vertices for g in parts])
+        self.normals = np.concatenate([g.normals for g in parts])
+        self.faces = np.concatenate([g.faces + o for g, o in zip(parts, offsets)])
+        self.segment = np.concatenate([np.full(len(g.faces), s, dtype=np.int64) for g, s in zip(parts, segments)])
+        self.local_vertices = transform_points(np.linalg.inv(self.matrix), self.vertices)
+        n_faces = np.array([len(g.faces) for g in parts], dtype=float)
+        self.faceted = float(np.dot([g.faceted for g in parts], n_faces) / max(n_faces.sum(), 1.0))
+
+
 def frame_selected(context) -> bool:
     """In a window, frame the selection in the 3D viewport the operator was called from (or the
     first one on screen), as View → Frame Selected does. Headless there is nothing to frame."""

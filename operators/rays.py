@@ -18,6 +18,7 @@ import numpy as np
 from bpy.props import EnumProperty, StringProperty
 
 from ..blender_io import (
+    JoinedGeometry,
     MirrorGeometry,
     frame_selected,
     link_new_object,
@@ -38,6 +39,7 @@ from .grid_image import GRID_OUTPUTS, density_atlas, new_grid_image
 from .mirror import MIRROR_KEY, mirror_surface_of
 
 FOCAL_BODY_KEY = "ffmg_focal_body_of"
+SEGMENT_KEY = "ffmg_segment_of"  # on a segment: the name of the mirror it belongs to (its parent)
 RAYS_KEY = "ffmg_rays_of"
 
 
@@ -85,6 +87,12 @@ class BVHIntersector:
         return t, hit, n, seg, face
 
 
+def segment_children(mirror) -> list:
+    """The mirror's segments: mesh children marked ``ffmg_segment_of`` with its name, in segment order."""
+    kids = [c for c in mirror.children if c.type == "MESH" and c.get(SEGMENT_KEY) == mirror.name]
+    return sorted(kids, key=lambda c: (int(c.get("ffmg_segment", 0)), c.name))
+
+
 def is_exact_mirror(obj) -> bool:
     """True when the object can be traced on its stored exact surface.
 
@@ -118,9 +126,14 @@ def mirror_of(context, obj, use_bvh: bool = True):
     if obj.type != "MESH":
         raise OpticsError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: only meshes can be mirrors")
     matrix = np.array(obj.matrix_world)
-    if is_exact_mirror(obj):
+    kids = segment_children(obj)
+    if not kids and is_exact_mirror(obj):
         return mirror_surface_of(obj), matrix, None
-    geo = MirrorGeometry(obj, context.evaluated_depsgraph_get())
+    depsgraph = context.evaluated_depsgraph_get()
+    geo = MirrorGeometry(obj, depsgraph)
+    if kids:  # a mirror split into segments: its own faces (if any) and every segment's, as one mesh
+        parts = [geo] + [MirrorGeometry(k, depsgraph) for k in kids]
+        geo = JoinedGeometry(parts, [-1] + [int(k.get("ffmg_segment", i)) for i, k in enumerate(kids)], matrix)
     mesh = MeshMirror(
         geo.vertices, geo.faces, geo.normals, geo.segment, geo.local_vertices, geo.matrix, f"'{obj.name}'", geo.faceted
     )

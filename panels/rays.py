@@ -20,6 +20,7 @@ class FFMG_PT_rays(FFMGPanel, bpy.types.Panel):
         draw_operator(col, "ffmg.add_detector", icon="MESH_PLANE")
         draw_operator(col, "ffmg.analyze_spot", icon="DOT")
         draw_operator(col, "ffmg.optimize_focus", icon="VIEWZOOM")
+        draw_operator(col, "ffmg.optimize_mirror", icon="ORIENTATION_GIMBAL")
 
 
 _classes = (FFMG_PT_rays,)

@@ -90,7 +90,7 @@ def results_object(obj):
     cloud a foil wraps, else the focal body cast from it (a mirror's newest), else None."""
     if obj is None:
         return None
-    if "ffmg_rays" in obj or "ffmg_rms_radius" in obj or "ffmg_validation" in obj:
+    if "ffmg_rays" in obj or "ffmg_rms_radius" in obj or "ffmg_validation" in obj or "ffmg_alignment" in obj:
         return obj
     cloud = obj.get("ffmg_cloud")
     if isinstance(cloud, bpy.types.Object) and "ffmg_rays" in cloud:
@@ -117,9 +117,31 @@ def spot_rows(obj) -> list[tuple[str, str]]:
     rows = [("RMS radius", _fmt(obj["ffmg_rms_radius"], 5))]
     if "ffmg_max_radius" in obj:
         rows.append(("Geometric radius", _fmt(obj["ffmg_max_radius"], 5)))
+    for name, key in (
+        ("RMS about target", "ffmg_rms_target"),
+        ("Encircled 50%", "ffmg_ee50"),
+        ("Encircled 80%", "ffmg_ee80"),
+    ):
+        if key in obj:
+            rows.append((name, _fmt(float(obj[key]), 5)))
     c = obj.get("ffmg_spot_centroid")
     if c is not None:
         rows += [(f"Centroid {axis}", _fmt(float(x), 5)) for axis, x in zip("xyz", c)]
+    return rows
+
+
+def alignment_rows(text) -> list[tuple[str, str]]:
+    """The last Optimize Mirror: the spot before and after, the segments' losses, the steps keyed."""
+    a = json.loads(text)
+    rows = [
+        ("RMS before", _fmt(a["before"]["rms_target"], 4)),
+        ("RMS after", _fmt(a["after"]["rms_target"], 4)),
+        ("Free axes", str(len(a["dofs"]))),  # the names are in the redo panel (too wide here)
+        ("Mirrors", str(len(a["parts"]))),
+        ("Steps keyed", str(a["steps"])),
+    ]
+    if "fill_factor" in a:
+        rows += [("Fill factor", f"{100 * a['fill_factor']:.1f}%"), ("Lost in gaps", f"{100 * a['gap_loss']:.1f}%")]
     return rows
 
 
@@ -150,6 +172,10 @@ class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
             box = layout.box()
             box.label(text="Spot", icon="DOT")
             draw_pairs(box, spot_rows(obj))
+        if "ffmg_alignment" in obj:
+            box = layout.box()
+            box.label(text="Alignment", icon="ORIENTATION_GIMBAL")
+            draw_pairs(box, alignment_rows(obj["ffmg_alignment"]))
 
 
 _classes = (FFMG_UL_sources, FFMG_PT_rays_settings, FFMG_PT_rays_sources, FFMG_PT_rays_results)
