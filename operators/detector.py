@@ -12,10 +12,11 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import IntProperty, StringProperty
+from bpy.props import FloatProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
 from ..blender_io import link_new_object, make_active, mesh_from_arrays, point_cloud_mesh
+from ..ffmg_addon.optics.align import spot_stats
 from ..ffmg_addon.optics.detector import (
     optimize_focus,
     paraxial_focus,
@@ -24,6 +25,7 @@ from ..ffmg_addon.optics.detector import (
     through_focus,
 )
 from ..ffmg_addon.optics.errors import OpticsError
+from ..ffmg_addon.optics.spot_image import airy_radius, spot_diagram, through_focus_row, write_png
 from ..ffmg_addon.optics.trace import transform_directions
 from ..settings import extra_sources, ray_params
 from . import props
@@ -90,6 +92,21 @@ def _store_spot(context, detector, sp):
             bpy.data.meshes.remove(data)
     spot_obj.name = name
     return spot_obj
+
+
+def keep_image(name: str, rgba) -> bpy.types.Image:
+    """A packed Blender image of an RGBA uint8 picture (rows top to bottom, as PNG has them)."""
+    h, w = rgba.shape[:2]
+    image = bpy.data.images.new(name, w, h, alpha=True)
+    try:
+        # Blender's rows run bottom to top.
+        image.pixels.foreach_set((rgba[::-1].astype(np.float32) / 255.0).ravel())
+        image.pack()
+    except (RuntimeError, ValueError, TypeError) as err:
+        bpy.data.images.remove(image)
+        raise OpticsError(f"Could not keep the spot diagram as an image: {err}") from err
+    image.preview_ensure()  # the sidebar shows its preview
+    return image
 
 
 class FFMG_OT_add_detector(ObjectModeOperator, bpy.types.Operator):
@@ -170,6 +187,21 @@ class FFMG_OT_analyze_spot(_DetectorOperator, bpy.types.Operator):
     )
     table_steps: IntProperty(name="Steps", default=41, min=2, max=10000, description="Planes in the scan")
     source: props.source("Measure")
+    diagram_path: StringProperty(
+        name="Spot Diagram PNG",
+        subtype="FILE_PATH",
+        default="",
+        description="Also write the spot diagram to this PNG, and the through-focus row beside it (…_focus.png); "
+        "the diagrams are kept as Blender images either way",
+    )
+    wavelength: FloatProperty(
+        name="Wavelength (nm)",
+        default=550.0,
+        min=1.0,
+        max=100_000.0,
+        description="Wavelength of the Airy radius drawn for scale (1.22 λ N), with scene units as set in the "
+        "scene's Unit Scale (1 = metres)",
+    )
 
     def execute(self, context):
         try:
@@ -183,11 +215,50 @@ class FFMG_OT_analyze_spot(_DetectorOperator, bpy.types.Operator):
                 full = bpy.path.abspath(self.table_path)
                 os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
                 save_through_focus_csv(full, table)
+            stats = spot_stats(sp.local, np.ones(len(sp.local), dtype=bool), point, normal)
+            diagram, row = self.diagrams(context, mirror, records, point, normal, mask, sp)
+            if self.diagram_path:
+                full = bpy.path.abspath(self.diagram_path)
+                os.makedirs(os.path.dirname(full) or ".", exist_ok=True)
+                write_png(full, diagram)
+                write_png(os.path.splitext(full)[0] + "_focus.png", row)
         except (OpticsError, OSError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        det["ffmg_ee50"] = stats.ee50
+        det["ffmg_ee80"] = stats.ee80
+        pictures = (("ffmg_spot_diagram", "Spot Diagram", diagram), ("ffmg_through_focus", "Through Focus", row))
+        for key, title, pixels in pictures:
+            old = det.get(key)
+            name = f"{det.name} {title}"
+            image = keep_image(name, pixels)
+            det[key] = image  # the detector owns its pictures (an ID property is a user)
+            if isinstance(old, bpy.types.Image) and old.users == 0:
+                bpy.data.images.remove(old)
+            image.name = name
         message = f"RMS radius {sp.rms_radius:.6g}, geometric radius {sp.max_radius:.6g} ({sp.count:,} rays)"
         return self.store_spot(context, det, sp, message)
+
+    def diagrams(self, context, mirror, records, point, normal, mask, sp):
+        """The spot diagram (one colour per source) and the through-focus row (five planes), as RGBA."""
+        n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+        valid = records.valid if mask is None else records.valid & mask
+        sources = np.unique(records.source[valid])
+        spots = [
+            (f"S{s}", spot(records, point, n, (records.source == s) if mask is None else mask).local) for s in sources
+        ]
+        # The focal ratio N from the lit aperture across the normal, for the Airy radius 1.22 λ N.
+        hits = records.hit[valid]
+        across = hits - np.outer((hits - hits.mean(axis=0)) @ n, n)
+        width = 2 * float(np.max(np.linalg.norm(across - across.mean(axis=0), axis=1)))
+        f_ratio = self.distance_to_mirror(mirror, point) / max(width, 1e-300)
+        metres = float(context.scene.unit_settings.scale_length or 1.0)
+        airy = airy_radius(self.wavelength * 1e-9 / metres, f_ratio)
+        diagram = spot_diagram(spots, airy, title=f"SPOT N {f_ratio:.3g}")
+        step = 2 * f_ratio * max(sp.max_radius, airy)  # a defocus that blurs by about the spot's size
+        offsets = step * np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
+        panels = [(dz, spot(records, np.asarray(point) + dz * n, n, mask).local) for dz in offsets]
+        return diagram, through_focus_row(panels, airy)
 
 
 class FFMG_OT_optimize_focus(_DetectorOperator, bpy.types.Operator):

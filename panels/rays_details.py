@@ -172,6 +172,14 @@ class FFMG_PT_rays_results(RaysSubPanel, bpy.types.Panel):
             box = layout.box()
             box.label(text="Spot", icon="DOT")
             draw_pairs(box, spot_rows(obj))
+        for key, title in (("ffmg_spot_diagram", "Spot diagram"), ("ffmg_through_focus", "Through focus")):
+            image = obj.get(key)
+            if isinstance(image, bpy.types.Image):
+                box = layout.box()
+                box.label(text=title, icon="IMAGE_DATA")
+                if image.preview is not None and image.preview.icon_id:  # none without a window
+                    box.template_icon(icon_value=image.preview.icon_id, scale=8.0)
+                box.label(text=f"{image.size[0]}×{image.size[1]}, in the Image Editor")
         if "ffmg_alignment" in obj:
             box = layout.box()
             box.label(text="Alignment", icon="ORIENTATION_GIMBAL")

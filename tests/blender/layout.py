@@ -105,6 +105,9 @@ class Layout:
     def template_list(self, *args, **kwargs):
         self.log.append(("template_list", args[0]))
 
+    def template_icon(self, icon_value=0, scale=1.0):
+        self.log.append(("icon", icon_value, scale))
+
     def separator(self, **kwargs):
         pass
 

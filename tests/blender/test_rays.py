@@ -464,3 +464,33 @@ def test_the_sun_lamps_angle_spreads_the_rays_and_a_lamp_behind_is_refused(clean
     with pytest.raises(RuntimeError, match="90°"):
         bpy.ops.ffmg.cast_rays()
     assert len(bpy.data.objects) == n_objects
+
+
+def test_analyze_spot_draws_the_spot_diagram_and_the_through_focus_row(clean_scene, tmp_path):
+    _settings(clean_scene, 20000, 16)
+    clean_scene.ffmg.sampling = "HEXAPOLAR"
+    _add_mirror("PARABOLIC")
+    assert bpy.ops.ffmg.add_detector() == {"FINISHED"}
+    det = bpy.context.active_object
+    png = tmp_path / "spot.png"
+    assert bpy.ops.ffmg.analyze_spot(diagram_path=str(png)) == {"FINISHED"}
+    for key, path in (("ffmg_spot_diagram", png), ("ffmg_through_focus", tmp_path / "spot_focus.png")):
+        image = det[key]
+        assert isinstance(image, bpy.types.Image) and image.packed_file is not None
+        # Blender reads the PNG back as the same picture it keeps (its rows bottom to top).
+        loaded = bpy.data.images.load(str(path))
+        assert tuple(loaded.size) == tuple(image.size)
+        a = np.empty(len(image.pixels), dtype=np.float32)
+        b = np.empty(len(loaded.pixels), dtype=np.float32)
+        image.pixels.foreach_get(a)
+        loaded.pixels.foreach_get(b)
+        assert np.abs(a - b).max() < 1.5 / 255
+        bpy.data.images.remove(loaded)
+    # A paraboloid on axis focuses perfectly: the encircled radii are rounding-small, 50% inside 80%.
+    assert 0 <= det["ffmg_ee50"] <= det["ffmg_ee80"] < 1e-9
+    # Analysing again replaces the pictures rather than piling them up.
+    n_images = len(bpy.data.images)
+    assert bpy.ops.ffmg.analyze_spot() == {"FINISHED"}
+    assert len(bpy.data.images) == n_images and det["ffmg_spot_diagram"].name == f"{det.name} Spot Diagram"
+    log = labels(draw(bpy.types.FFMG_PT_rays_results, bpy.context))
+    assert "Spot diagram" in log and "Through focus" in log and "Encircled 80%" in log
