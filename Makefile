@@ -11,7 +11,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PLATFORM_ZIP = $(firstword $(wildcard dist/ffmg-*-linux_x64.zip))
 
-.PHONY: all venv test test-matrix lint test-core test-blender test-installed test-blender-real test-ui dist dist-linux demo bench clean
+.PHONY: all venv test test-matrix lint test-core test-blender test-installed test-blender-real test-ui dist dist-linux demo bench bench-peer clean
 
 all: test
 
@@ -68,8 +68,20 @@ dist: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/demo.py --out out
 
-bench: $(STAMP)
+bench: $(STAMP) bench-peer
 	$(PY) bench/run.py
+	$(PEER_PY) bench/bench_peer.py --markdown bench/RESULTS.md
+
+# The exact trace against Optiland's (it wants numpy 2, the bpy wheel numpy 1): a venv of its own,
+# holding the peer and what the core needs (numpy, scipy), so both trace in one process.
+PEER_VENV := bench/.venv-peer
+PEER_PY := $(PEER_VENV)/bin/python
+$(PEER_VENV)/.installed: bench/requirements-peer.txt
+	@test -x $(PEER_PY) || $(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_PY) -m pip install --quiet -r bench/requirements-peer.txt
+	@touch $@
+
+bench-peer: $(PEER_VENV)/.installed
 
 clean:
 	rm -rf build dist out .pytest_cache .ruff_cache

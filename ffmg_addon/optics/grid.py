@@ -320,23 +320,63 @@ def boundary_growth(counts, floor: int) -> np.ndarray:
     return add
 
 
+def _shell_boxes(shape, add):
+    """The grown grid less the old one as at most six disjoint boxes: (start, stop) index ranges
+    per axis in the grown grid. Axis 0's two slabs take the whole of axes 1 and 2; axis 1's,
+    the old range of axis 0; axis 2's, the old ranges of axes 0 and 1."""
+    shape, add = np.asarray(shape), np.asarray(add)
+    new = shape + add.sum(axis=1)
+    old = [(int(add[a, 0]), int(add[a, 0] + shape[a])) for a in range(3)]
+    boxes = []
+    for a in range(3):
+        ranges = [old[b] if b < a else (0, int(new[b])) for b in range(3)]
+        for side in (0, 1):
+            span = (0, old[a][0]) if side == 0 else (old[a][1], int(new[a]))
+            if span[1] > span[0]:
+                box = list(ranges)
+                box[a] = span
+                boxes.append(box)
+    return boxes
+
+
+def _grown_counts(records, grid, counts, add, include_incoming, max_memory_mb):
+    """Counts on ``grid`` grown by ``add`` cells: the old counts where they were, and only the
+    added shell binned afresh (a ray's count in a cell depends on that cell alone)."""
+    shape = np.asarray(grid.shape) + add.sum(axis=1)
+    out = np.zeros(tuple(int(x) for x in shape), dtype=np.int32)
+    o = add[:, 0]
+    out[o[0] : o[0] + grid.shape[0], o[1] : o[1] + grid.shape[1], o[2] : o[2] + grid.shape[2]] = counts
+    lo = grid.lo - o * grid.cell
+    for box in _shell_boxes(grid.shape, add):
+        start = np.array([b[0] for b in box])
+        part = GridSpec(lo + start * grid.cell, grid.cell, tuple(int(b[1] - b[0]) for b in box))
+        sub = density_grid(records, part, include_incoming, max_memory_mb, path_lengths=False).counts
+        out[tuple(slice(b[0], b[1]) for b in box)] = sub
+    return GridSpec(lo, grid.cell, tuple(int(x) for x in shape)), out
+
+
 def fitted_density(records, lo, hi, params, floor: int, grow: bool = True):
     """(DensityGrid, rounds grown, clipped) on the box [lo, hi] made into a grid, grown (with
     ``grow``) until no boundary cell reaches the floor; ``clipped`` says the boundary still
     had such cells when growing stopped (GROW_ROUNDS, GROW_LIMIT or the memory limit)."""
     grid = make_grid(lo, hi, params.grid_resolution, params.max_memory_mb)
     limit = GROW_LIMIT * max(int(params.grid_resolution), max(grid.shape))
-    for rounds in range(GROW_ROUNDS + 1):
-        dg = density_grid(records, grid, params.count_incoming, params.max_memory_mb)
-        add = boundary_growth(dg.counts, floor)
+    counts = density_grid(records, grid, params.count_incoming, params.max_memory_mb, path_lengths=False).counts
+    rounds, clipped = 0, False
+    while True:
+        add = boundary_growth(counts, floor)
         if not add.any():
-            return dg, rounds, False
+            break
         shape = np.asarray(grid.shape) + add.sum(axis=1)
         too_big = grid_memory_bytes(shape) / 2**20 > params.max_memory_mb or shape.max() > limit
         if not grow or rounds == GROW_ROUNDS or too_big:
-            return dg, rounds, True
-        grid = GridSpec(grid.lo - add[:, 0] * grid.cell, grid.cell, tuple(int(x) for x in shape))
-    raise AssertionError("unreachable")  # the loop returns on its last round
+            clipped = True
+            break
+        grid, counts = _grown_counts(records, grid, counts, add, params.count_incoming, params.max_memory_mb)
+        rounds += 1
+    final = grid
+    dg = DensityGrid(final, counts, compute_path_length=lambda: _path_lengths(records, final, params.count_incoming))
+    return dg, rounds, clipped
 
 
 @dataclass

@@ -42,6 +42,15 @@ def test_every_cell_at_the_floor_is_in_the_body(cast):
     assert cast.stats["grid_clipped"] is False
 
 
+def test_the_grown_grid_counts_as_if_binned_whole(cast):
+    # Growing bins only the added shell: every cell's count is the fresh whole-grid count.
+    assert cast.stats["grid_grown"] >= 1
+    fresh = density_grid(cast.records, cast.density.grid).counts
+    np.testing.assert_array_equal(cast.density.counts, fresh)
+    fresh_len = density_grid(cast.records, cast.density.grid, path_lengths=True).path_length
+    np.testing.assert_allclose(cast.density.path_length, fresh_len, rtol=1e-12, atol=1e-15)
+
+
 def test_the_footprint_is_round(cast):
     # A box cut at the caustic ring leaves a square footprint: √2 farther along the diagonals
     # than along x and y. A round body reaches as far in every direction, up to the lattice:
@@ -69,3 +78,17 @@ def test_a_given_box_is_kept_and_said_to_cut():
     g = r.density.grid  # the box as given, in whole cells of 0.1/16 centred on it
     assert g.shape == (4, 4, 16)
     assert np.allclose(g.lo + g.hi, lo + hi) and g.cell == pytest.approx(0.1 / 16)
+
+
+@pytest.mark.parametrize("add", [[[2, 0], [0, 3], [1, 1]], [[0, 0], [0, 0], [4, 0]], [[1, 2], [3, 4], [5, 6]]])
+def test_the_shell_boxes_cover_the_added_cells_once(add):
+    from ffmg_addon.optics.grid import _shell_boxes
+
+    shape, add = np.array([3, 4, 5]), np.array(add)
+    new = shape + add.sum(axis=1)
+    hits = np.zeros(tuple(new), dtype=int)
+    for box in _shell_boxes(shape, add):
+        hits[tuple(slice(a, b) for a, b in box)] += 1
+    old = np.zeros_like(hits, dtype=bool)
+    old[tuple(slice(add[a, 0], add[a, 0] + shape[a]) for a in range(3))] = True
+    assert (hits[~old] == 1).all() and (hits[old] == 0).all()
