@@ -94,6 +94,8 @@ def main(argv=None):
         "optiland_seconds": t_peer,
         "core_seconds": t_core,
         "core_over_optiland": ratio,
+        "load_average": os.getloadavg()[0],
+        "cpus": os.cpu_count(),
     }
     print(
         f"{'optiland_surface_trace':<28} {t_peer:8.3f} s  {n / t_peer / 1e6:6.2f} M rays/s  (Optiland {peer_version})"
@@ -119,7 +121,8 @@ def write_section(path, r) -> None:
         [
             SECTION,
             "",
-            f"{r['rays']:,} prepared rays off the sphere (R = 2, D = 1), one process (numpy {r['numpy_version']}):",
+            f"{r['rays']:,} prepared rays off the sphere (R = 2, D = 1), one process (numpy {r['numpy_version']}), "
+            f"best of the runs; load average {r['load_average']:.1f} on {r['cpus']} CPUs:",
             "",
             "| trace | seconds | M rays/s |",
             "|---|---:|---:|",
