@@ -1019,11 +1019,13 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
 
     clouds_done = [c for c in CLOUD_ORDER if any(k == ("main", (c, m)) for k in results for m in ("hull",))]
     load1 = os.getloadavg()
+    command = " ".join([".venv/bin/python bench/run.py", *sys.argv[1:]]) if sys.argv[1:] else "make bench"
     lines = [
         "# FFMG benchmark results",
         "",
-        f"Written by `{'make bench' if not a.quick else '.venv/bin/python bench/run.py --quick'}` "
-        f"({'quick' if a.quick else 'full'} run, {clock.elapsed() / 60:.1f} min). "
+        f"Written by `{command}` "
+        f"({'quick' if a.quick else ('partial' if a.clouds or a.no_scaling or a.no_optics or a.no_floor else 'full')} "
+        f"run, {clock.elapsed() / 60:.1f} min). "
         "Numbers are from this run on this machine.",
         "",
         *info_lines,
