@@ -1,0 +1,447 @@
+r"""Wave optics: the intensity of the reflected light, by scalar diffraction.
+
+The model (Kirchhoff's physical optics on the mirror)
+------------------------------------------------------
+A collimated beam of wavelength λ lights the mirror. On the mirror the reflected field has
+unit amplitude per unit area of the beam's cross-section and the phase of the light's optical
+path so far. Each element of that cross-section radiates a Huygens wavelet, so at a point P
+
+    U(P) = (1 / iλ) ∫ exp(ik [OPL(S) + |P − S|]) cos χ / |P − S| dA,       k = 2π/λ,
+
+over the beam's cross-section (the pupil), S the point of the mirror it lights, OPL(S) the
+optical path from a wavefront of the incoming beam to S, and χ the angle between S → P and the
+mirror's axis (the Rayleigh–Sommerfeld inclination factor for a pupil across the axis). Every
+path length is exact: no paraxial, Fresnel or Fraunhofer expansion.
+
+The intensity is |U|² divided by the focal intensity of the aberration-free mirror of the same
+aperture and focal length f = R/2 (the paraboloid; its path OPL + |F − S| is the same for every
+S), so a perfect mirror peaks at 1 and any mirror's peak is its Strehl ratio:
+
+    U_ref(F) = (1 / iλ) ∫ cos χ / |F − S| dA,   on the paraboloid |F − S| = f + r²/(4f),
+    cos χ = (f − r²/(4f)) / (f + r²/(4f)).
+
+Three ways to the integral
+--------------------------
+``intensity(surface, λ, points)``, surfaces of revolution lit on axis (SPHERICAL, PARABOLIC,
+CONIC): the field depends on (ρ, z) only. With t = h² over the disc (dA = π dt per ring) and
+R₀ = √(h² + ρ² + (z − sag)²), the azimuthal integral of exp(ik|P − S|) is 2π exp(ikR₀)
+J₀(kρh/R₀) when |P − S| = √(R₀² − 2ρh cos φ) is taken to first order in ρh; the phase dropped is
+at most kρ²h²/(2R₀³) (``radial_phase_error``: 1e-4 rad 30 Airy radii off the axis of an f/5
+mirror of 1 m focal length at 550 nm; it grows with ρ², so far from the axis, on deep caustics,
+use the pupil sum). The remaining 1-D integral is smooth in t and is taken by composite
+Gauss–Legendre quadrature, with one 8-node panel per wave of phase the integrand turns through
+(counted for each chunk of points), so its error is far below the model's.
+
+``intensity(..., method="PUPIL")`` (and the trough, CYLINDRICAL, which has no axis of
+symmetry): the 2-D integral summed over a square lattice of the aperture, its spacing chosen per
+chunk of points so the phase steps at most π/4 from one sample to the next (aliasing then stays
+outside the points asked for).
+
+``ray_intensity(records, λ, points, f, …)``, any mirror and off-axis sources: the same sum with
+the traced rays as the samples. Each ray stands for an equal piece of its beam's cross-section;
+its phase is its optical path (the incoming plane wave's phase at the first hit, d · hit, plus
+the path between hits), its secondary wavelet leaves its last hit. Sources are mutually
+incoherent (distinct stars): their intensities add, each normalised as above. With random pupil
+sampling the sum is a Monte-Carlo estimate: its noise floor is about 1/N of the peak for N rays of
+a source, whatever the phase does; a lattice sampling (hexapolar, square) must resolve the phase
+instead (``ray_phase_step`` says how well it does), or it shows ghost orders.
+
+What is exact and what is not: scalar theory (no polarisation) with Kirchhoff's boundary values
+— the field on the mirror is the incoming one reflected, unshadowed, with a sharp edge at the
+rim — which is accurate when the aperture is many wavelengths across and P is many wavelengths
+from the mirror. The inclination factor is taken about the axis, which matters only at large
+angles from it (it changes nothing at the focus of a perfect mirror). Only the last reflection
+radiates (rays met the mirror again are followed by their path length, not diffracted twice).
+
+Work is bounded: points are taken in chunks whose working arrays hold at most ``max_memory_mb``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import j0
+
+from .errors import OpticsError
+from .traversal import check_memory
+
+DEFAULT_WAVELENGTH = 550e-9  # metres: green light, where the eye is most sensitive
+GL_NODES = 8  # Gauss–Legendre nodes per panel of the radial integral
+PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1e-6 of a panel's sum
+BYTES_PER_ELEMENT = 12 * 8  # a chunk's point × node working arrays: a dozen float64 (complex counts two)
+REVOLUTION = ("SPHERICAL", "PARABOLIC", "CONIC")
+METHODS = ("AUTO", "RADIAL", "PUPIL")
+
+
+def _check(wavelength, points, max_memory_mb):
+    lam = float(wavelength)
+    if not np.isfinite(lam) or lam <= 0:
+        raise OpticsError(f"The wavelength must be a positive number, got {wavelength}")
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 1 and p.size == 3:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise OpticsError(f"Points must be an N×3 array, got shape {np.shape(points)}")
+    if not np.all(np.isfinite(p)):
+        raise OpticsError("Some points are not finite numbers")
+    if not np.isfinite(max_memory_mb) or max_memory_mb <= 0:
+        raise OpticsError(f"The memory limit must be positive, got {max_memory_mb}")
+    return lam, p
+
+
+def _budget(max_memory_mb: float) -> int:
+    """Point × sample elements per chunk for the memory limit."""
+    return max(4096, int(max_memory_mb * 2**20 / BYTES_PER_ELEMENT))
+
+
+def reference_amplitude(aperture_radius: float, focal_length: float, wavelength: float) -> float:
+    """|U_ref(F)| of the aberration-free mirror (a disc pupil of radius a, focal length f), in closed
+    form: (π/λ) ∫₀^{a²} (f − ct)/(f + ct)² dt with c = 1/(4f), = (π/(λc)) [2(1 − f/q) − ln(q/f)],
+    q = f + ca². Paraxially (a ≪ f) it is πa²/(λf)."""
+    a, f = float(aperture_radius), float(focal_length)
+    c = 1.0 / (4.0 * f)
+    q = f + c * a * a
+    # log1p and the difference formed as a ratio keep it exact for tiny apertures.
+    return float(np.pi / (wavelength * c) * (2.0 * (q - f) / q - np.log1p(c * a * a / f)))
+
+
+def radial_phase_error(surface, wavelength: float, points) -> np.ndarray:
+    """Upper bound of the phase (radians) the radial method drops at each point: kρ²a²/(2R₀³)."""
+    lam, p = _check(wavelength, points, 1.0)
+    a = surface.aperture / 2
+    rho2 = p[:, 0] ** 2 + p[:, 1] ** 2
+    s_rim = float(surface.sag(a, 0.0))
+    # R₀ is smallest where the mirror comes closest to P: bound it from below.
+    dz = np.minimum(np.abs(p[:, 2]), np.abs(p[:, 2] - s_rim))
+    dz = np.where((p[:, 2] > 0) & (p[:, 2] < s_rim), 0.0, dz)
+    r0 = np.sqrt(rho2 + dz**2)
+    with np.errstate(divide="ignore"):
+        return 2 * np.pi / lam * rho2 * a * a / (2.0 * np.maximum(r0, 1e-300) ** 3)
+
+
+# -- the radial integral (surfaces of revolution, on axis) -------------------------------
+
+
+def _sag_t(surface, t):
+    """Sag as a function of t = h² (analytic in t, unlike in h at the vertex)."""
+    R, kappa = surface.radius_of_curvature, 1.0 + surface.k
+    return t / (R * (1.0 + np.sqrt(1.0 - kappa * t / R**2)))
+
+
+def _radial_cycles(surface, k, rho, z):
+    """Waves of phase the radial integrand turns through over t ∈ [0, a²], for each point: the
+    total variation of k(R₀ − sag) (from its derivative, smooth in t, at 65 samples) plus the
+    argument of J₀ (which turns about once per π of it)."""
+    a2 = (surface.aperture / 2) ** 2
+    R, kappa = surface.radius_of_curvature, 1.0 + surface.k
+    t = np.linspace(0.0, a2, 65)
+    s = _sag_t(surface, t)
+    ds = 1.0 / (2.0 * np.sqrt(R**2 - kappa * t))  # d sag / dt = 1/(2w)
+    out = np.empty(len(rho))
+    for i in range(0, len(rho), 4096):  # bounded working memory
+        r, zz = rho[i : i + 4096, None], z[i : i + 4096, None]
+        dz = zz - s
+        r0 = np.sqrt(t + r * r + dz * dz)
+        rate = np.abs(k * ((1.0 - 2.0 * dz * ds) / (2.0 * r0) - ds))
+        variation = np.sum(0.5 * (rate[:, 1:] + rate[:, :-1]) * np.diff(t), axis=1)
+        bessel = k * r[:, 0] * np.sqrt(a2) / r0.min(axis=1)
+        out[i : i + 4096] = (variation + bessel) / (2 * np.pi)
+    return out
+
+
+def _gauss_panels(n_panels: int, length: float):
+    x, w = np.polynomial.legendre.leggauss(GL_NODES)
+    edges = np.linspace(0.0, length, n_panels + 1)
+    half = 0.5 * np.diff(edges)
+    nodes = (edges[:-1, None] + half[:, None] * (x[None, :] + 1.0)).ravel()
+    weights = (half[:, None] * w[None, :]).ravel()
+    return nodes, weights
+
+
+def _radial_field(surface, lam, rho, z, budget):
+    """∫₀^{a²} exp(ik(R₀ − sag)) J₀(kρh/R₀) (z − sag)/R₀² dt at each (ρ, z): U·iλ/π."""
+    k = 2 * np.pi / lam
+    a2 = (surface.aperture / 2) ** 2
+    cycles = _radial_cycles(surface, k, rho, z)
+    order = np.argsort(cycles, kind="stable")  # chunks of points needing alike panel counts
+    out = np.empty(len(rho), dtype=complex)
+
+    def panels_of(idx):
+        return int(np.ceil(PANELS_PER_WAVE * cycles[order[idx]])) + 2
+
+    i = 0
+    while i < len(order):
+        # A chunk sized by its first point's panel count, shrunk to fit its last (most demanding) one.
+        j = min(len(order), i + max(1, budget // (panels_of(i) * GL_NODES)))
+        while j - i > 1 and panels_of(j - 1) * GL_NODES * (j - i) > budget:
+            j = i + max(1, budget // (panels_of(j - 1) * GL_NODES))
+        panels = panels_of(j - 1)
+        t, w = _gauss_panels(panels, a2)
+        s = _sag_t(surface, t)
+        sel = order[i:j]
+        r, zz = rho[sel, None], z[sel, None]
+        dz = zz - s
+        r0 = np.sqrt(t + r * r + dz * dz)
+        amp = dz / (r0 * r0) * j0(k * r * np.sqrt(t) / r0)
+        phase = k * (r0 - s)
+        out[sel] = (amp * np.exp(1j * phase)) @ w
+        i = j
+    return out
+
+
+def _radial_intensity(surface, lam, p, budget):
+    rho = np.hypot(p[:, 0], p[:, 1])
+    z = p[:, 2]
+    # The field depends on (ρ, z) alone: points at the same distance from the axis (a grid's
+    # mirror-image cells) are computed once. Rounding at 1e-12 of the scene's size moves nothing.
+    scale = 1e-12 * max(float(np.abs(p).max(initial=0.0)), surface.aperture)
+    key = np.round(np.stack([rho, z], axis=1) / scale)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    field = _radial_field(surface, lam, rho[first], z[first], budget)
+    ref = reference_amplitude(surface.aperture / 2, surface.paraxial_focus, lam) * lam / np.pi
+    return (np.abs(field) ** 2 / ref**2)[np.ravel(inverse)]
+
+
+# -- sums over samples: the pupil lattice and the rays ------------------------------------
+
+
+def _sample_sum(samples, opl, points, k, axis, budget, weights=None):
+    """Σ_j w_j exp(ik(OPL_j + L_j)) cos χ_j / L_j at each point (L_j = |P − S_j|)."""
+    S = np.asarray(samples, dtype=float)
+    n = len(S)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    out = np.zeros(len(points), dtype=complex)
+    step_s = min(n, max(1, budget // 64))
+    step_p = max(1, budget // step_s)
+    for i in range(0, len(points), step_p):
+        P = points[i : i + step_p]
+        for s0 in range(0, n, step_s):
+            sl = slice(s0, s0 + step_s)
+            dx = P[:, None, 0] - S[None, sl, 0]
+            dy = P[:, None, 1] - S[None, sl, 1]
+            dz = P[:, None, 2] - S[None, sl, 2]
+            L = np.sqrt(dx * dx + dy * dy + dz * dz)
+            cos = (dx * axis[0] + dy * axis[1] + dz * axis[2]) / L
+            out[i : i + step_p] += (np.exp(1j * k * (opl[None, sl] + L)) * (cos / L)) @ w[sl]
+    return out
+
+
+def _reference_sum(radius2, focal_length, weights=None):
+    """Σ_j w_j cos χ_j / |F − S_j| of the aberration-free paraboloid over samples at squared
+    distances ``radius2`` from the axis."""
+    f = float(focal_length)
+    L = f + np.asarray(radius2) / (4 * f)
+    term = (2 * f - L) / (L * L)
+    return float(np.sum(term if weights is None else term * weights))
+
+
+def _lattice(surface, spacing):
+    """Square-lattice samples (cell centres) of the aperture outline with their area weights:
+    cells cut by a disc's rim are weighted by the fraction inside (16 × 16 sub-samples), so the
+    lattice's area is the aperture's to a tiny fraction."""
+    half_x = surface.aperture / 2
+    half_y = surface.trough_length / 2 if surface.shape == "CYLINDRICAL" else half_x
+    nx = max(1, int(np.ceil(2 * half_x / spacing)))
+    ny = max(1, int(np.ceil(2 * half_y / spacing)))
+    dx, dy = 2 * half_x / nx, 2 * half_y / ny
+    xs = -half_x + (np.arange(nx) + 0.5) * dx
+    ys = -half_y + (np.arange(ny) + 0.5) * dy
+    X, Y = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+    if surface.shape == "CYLINDRICAL":
+        return X, Y, np.full(X.size, dx * dy)
+    # Cells wholly inside or outside the disc; the rest weighed by sub-samples.
+    corner = np.hypot(np.abs(X) + dx / 2, np.abs(Y) + dy / 2)
+    near = np.hypot(np.maximum(np.abs(X) - dx / 2, 0), np.maximum(np.abs(Y) - dy / 2, 0))
+    frac = np.where(corner <= half_x, 1.0, 0.0)
+    cut = np.flatnonzero((corner > half_x) & (near < half_x))
+    u = (np.arange(16) + 0.5) / 16 - 0.5
+    sx = X[cut, None, None] + u[None, :, None] * dx
+    sy = Y[cut, None, None] + u[None, None, :] * dy
+    frac[cut] = np.mean(sx**2 + sy**2 <= half_x**2, axis=(1, 2))
+    keep = frac > 0
+    return X[keep], Y[keep], frac[keep] * dx * dy
+
+
+def _pupil_spacing(surface, k, points):
+    """Lattice spacing so the phase k(OPL + |P − S|) steps at most π/4 between neighbours, for the
+    points given: its gradient over the pupil, −∇sag + ∇|P − S|, bounded at 24 × 24 samples."""
+    half = surface.aperture / 2
+    half_y = surface.trough_length / 2 if surface.shape == "CYLINDRICAL" else half
+    g = np.linspace(-1, 1, 24)
+    X, Y = (a.ravel() for a in np.meshgrid(g * half, g * half_y, indexing="ij"))
+    inside = surface.inside_aperture(X, Y)
+    X, Y = X[inside], Y[inside]
+    s = surface.sag(X, Y)
+    sx, sy = surface.gradient(X, Y)
+    worst = 0.0
+    for i in range(0, len(points), 2048):
+        P = points[i : i + 2048]
+        dx, dy, dz = X - P[:, 0, None], Y - P[:, 1, None], s - P[:, 2, None]
+        L = np.sqrt(dx * dx + dy * dy + dz * dz)
+        gx = -sx + (dx + dz * sx) / L
+        gy = -sy + (dy + dz * sy) / L
+        worst = max(worst, float(np.sqrt(gx * gx + gy * gy).max()))
+    # Sample spacing such that k·|∇|·spacing ≤ π/4, and never coarser than 1/8 of the aperture.
+    return min((np.pi / 4) / (k * max(worst, 1e-300)), surface.aperture / 8)
+
+
+MAX_PUPIL_SAMPLES = 4_000_000
+
+
+def _pupil_intensity(surface, lam, p, budget):
+    k = 2 * np.pi / lam
+    axis = np.array([0.0, 0.0, 1.0])
+    out = np.empty(len(p))
+    # Points are taken in blocks, each with the lattice its own phase needs.
+    for i in range(0, len(p), 4096):
+        P = p[i : i + 4096]
+        spacing = _pupil_spacing(surface, k, P)
+        X, Y, W = _lattice(surface, spacing)
+        if len(X) > MAX_PUPIL_SAMPLES:
+            raise OpticsError(
+                f"The pupil would need {len(X):,} samples to resolve the phase at these points "
+                f"(more than {MAX_PUPIL_SAMPLES:,}): take points nearer the focus or a longer wavelength"
+            )
+        S = np.stack([X, Y, surface.sag(X, Y)], axis=1)
+        field = _sample_sum(S, -S[:, 2], P, k, axis, budget, W)
+        ref = _reference_sum(X * X + Y * Y, surface.paraxial_focus, W)
+        out[i : i + 4096] = np.abs(field) ** 2 / ref**2
+    return out
+
+
+def intensity(surface, wavelength: float, points, method: str = "AUTO", max_memory_mb: float = 256.0) -> np.ndarray:
+    """Normalised intensity (an aberration-free mirror of the same aperture and focal length peaks
+    at 1) of the on-axis collimated beam reflected by ``surface`` (a MirrorSurface, in its own
+    frame), at ``points`` (N×3, the mirror's frame; wavelength in the same units). ``method``
+    AUTO takes the radial integral for surfaces of revolution and the pupil lattice for the
+    trough; RADIAL or PUPIL force one (see the module notes for what each approximates)."""
+    lam, p = _check(wavelength, points, max_memory_mb)
+    surface.validate()
+    if method not in METHODS:
+        raise OpticsError(f"Unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    if method == "RADIAL" and surface.shape not in REVOLUTION:
+        raise OpticsError(f"The radial method needs a surface of revolution, not {surface.shape.lower()}")
+    if len(p) == 0:
+        return np.zeros(0)
+    budget = _budget(max_memory_mb)
+    check_memory(budget * BYTES_PER_ELEMENT, "The diffraction integral's working arrays", max_memory_mb * 1.01)
+    if method == "PUPIL" or (method == "AUTO" and surface.shape not in REVOLUTION):
+        return _pupil_intensity(surface, lam, p, budget)
+    return _radial_intensity(surface, lam, p, budget)
+
+
+# -- the rays' own sum -------------------------------------------------------------------
+
+
+def ray_paths(records):
+    """(last hit, optical path to it) of every valid ray: the incoming plane wave's phase at the
+    first hit (d · hit₁, the same wavefront for every ray of a source) plus the path between hits."""
+    v = np.asarray(records.valid, dtype=bool)
+    path = records.path if records.path is not None else records.hit[:, None, :]
+    first = path[v, 0]
+    d_in = first - records.origin[v]
+    d_in /= np.linalg.norm(d_in, axis=1, keepdims=True)
+    opl = np.einsum("ij,ij->i", d_in, first)
+    bounces = records.bounces[v] if records.bounces is not None else np.ones(int(v.sum()), int)
+    for b in range(1, path.shape[1]):
+        more = bounces > b
+        seg = path[v, b] - path[v, b - 1]
+        opl = opl + np.where(more, np.linalg.norm(np.nan_to_num(seg), axis=1), 0.0)
+    return records.hit[v], opl, np.asarray(records.source)[v]
+
+
+def ray_intensity(
+    records,
+    wavelength: float,
+    points,
+    focal_length: float,
+    axis_origin=(0.0, 0.0, 0.0),
+    axis_direction=(0.0, 0.0, 1.0),
+    max_memory_mb: float = 256.0,
+) -> np.ndarray:
+    """Normalised intensity at ``points`` summed over the traced rays (RayRecords; points, the
+    wavelength and ``focal_length`` in the records' units). Each source's rays are summed
+    coherently and normalised by the aberration-free paraboloid of focal length ``focal_length``
+    about the axis through ``axis_origin`` along ``axis_direction`` (the mirror's vertex and
+    optical axis) over the same rays; sources add incoherently."""
+    lam, p = _check(wavelength, points, max_memory_mb)
+    f = float(focal_length)
+    if not np.isfinite(f) or f <= 0:
+        raise OpticsError(f"The focal length must be positive, got {focal_length}")
+    axis = np.asarray(axis_direction, dtype=float)
+    if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
+        raise OpticsError("The mirror's axis must be a nonzero direction")
+    axis = axis / np.linalg.norm(axis)
+    if not np.any(records.valid):
+        raise OpticsError("No ray hit the mirror: there is no reflected light to sum")
+    hit, opl, source = ray_paths(records)
+    k = 2 * np.pi / lam
+    budget = _budget(max_memory_mb)
+    out = np.zeros(len(p))
+    rel = hit - np.asarray(axis_origin, dtype=float)
+    radius2 = np.einsum("ij,ij->i", rel, rel) - (rel @ axis) ** 2
+    for s in np.unique(source):
+        m = source == s
+        # Subtracting the smallest path keeps the phases small (the same field up to a constant).
+        field = _sample_sum(hit[m], opl[m] - opl[m].min(), p, k, axis, budget)
+        ref = _reference_sum(radius2[m], f)
+        out += np.abs(field) ** 2 / ref**2
+    return out
+
+
+def ray_phase_step(records, wavelength: float, points) -> float:
+    """The largest phase step (radians) between neighbouring rays as seen from the points: the
+    angle between each ray and the direction to a point, times k, times the rays' mean spacing
+    over the pupil. Below about π/2 a lattice sampling resolves the field there."""
+    lam, p = _check(wavelength, points, 1.0)
+    hit, _, _ = ray_paths(records)
+    if len(hit) < 3:
+        return float("inf")
+    v = np.asarray(records.valid, dtype=bool)
+    d = records.direction[v]
+    # The beam's cross-section per ray, from the hits' spread across the mean direction.
+    c = d.mean(axis=0)
+    c /= np.linalg.norm(c)
+    q = hit - hit.mean(axis=0)
+    q -= np.outer(q @ c, c)
+    area = np.pi * np.mean(np.einsum("ij,ij->i", q, q)) * 2.0  # a uniform disc: <r²> = a²/2
+    spacing = np.sqrt(area / len(hit))
+    pick = np.linspace(0, len(hit) - 1, min(len(hit), 512)).astype(int)
+    worst = 0.0
+    for P in p[np.linspace(0, len(p) - 1, min(len(p), 256)).astype(int)]:
+        u = P - hit[pick]
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        worst = max(worst, float(np.linalg.norm(u - d[pick], axis=1).max()))
+    return 2 * np.pi / lam * worst * spacing
+
+
+# -- where to look --------------------------------------------------------------------------
+
+
+def airy_radius(surface, wavelength: float) -> float:
+    """1.22 λ N, the Airy disc's first zero, N = f / D."""
+    return 1.22 * float(wavelength) * surface.paraxial_focus / surface.aperture
+
+
+def diffraction_box(surface, wavelength: float, airy_radii: float = 6.0, depths: float = 2.0):
+    """(lo, hi) in the mirror's frame around its focus: along the axis from the marginal rays'
+    crossing to the paraxial focus, widened by ``depths`` × 4λN² (the axial zeros of a perfect
+    focus) on each side; across, ``airy_radii`` Airy radii beyond the rays' blur at those ends."""
+    from .analytic import axial_crossing
+
+    lam = float(wavelength)
+    a, f = surface.aperture / 2, surface.paraxial_focus
+    N = f / surface.aperture
+    if surface.shape == "CYLINDRICAL":
+        z_marginal = float(axial_crossing(surface, a))
+    else:
+        z_marginal = float(axial_crossing(surface, a))
+    depth = depths * 4 * lam * N * N
+    z0, z1 = min(z_marginal, f) - depth, max(z_marginal, f) + depth
+    # The marginal ray's distance from the axis at the far end of the box bounds the blur.
+    slope = float(np.tan(2 * np.arctan(surface.gradient(a, 0.0)[0])))
+    blur = abs(f - z_marginal) * abs(slope) / 2
+    half = blur + airy_radii * airy_radius(surface, lam)
+    half_y = half
+    if surface.shape == "CYLINDRICAL":  # a line focus: the whole trough's length
+        half_y = surface.trough_length / 2 + half
+    return np.array([-half, -half_y, z0]), np.array([half, half_y, z1])
