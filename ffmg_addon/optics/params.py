@@ -118,3 +118,46 @@ class RayParams:
         max=1_048_576.0,
         soft_max=16384.0,
     )
+
+
+WAVE_GRIDS = (
+    ("RAYS", "Ray Grid", "The grid Cast Rays makes: around where the reflected rays converge"),
+    (
+        "FOCUS",
+        "Focus",
+        "A box around the focus sized to the diffraction pattern: from the marginal rays' crossing to the "
+        "paraxial focus and a few Airy radii across (mirrors made by Add Mirror)",
+    ),
+)
+
+
+@dataclass
+class WaveParams:
+    wavelength: float = param(
+        550e-9,
+        "Wavelength of the light, in scene units (with 1 unit = 1 m, 550 nm is green light)",
+        min=1e-12,
+        max=1.0,
+        soft_min=1e-8,
+        soft_max=1e-4,
+        unit="LENGTH",
+        precision=6,
+    )
+    intensity_floor: float = param(
+        0.01,
+        "The wave focal body holds the cells whose intensity is at least this fraction of the grid's brightest "
+        "cell (the Airy pattern's first ring is 1.75% of its peak)",
+        min=0.0,
+        max=1.0,
+        soft_max=0.2,
+        subtype="FACTOR",
+        precision=4,
+    )
+    wave_grid: str = param(
+        "RAYS", "Where to compute the intensity (rays are counted on the same grid)", items=WAVE_GRIDS
+    )
+    wave_volume: bool = param(
+        False,
+        "Also write the intensity grid as an OpenVDB file beside the .blend and add it as a Volume object "
+        "(when this Blender has OpenVDB's Python module)",
+    )

@@ -23,14 +23,15 @@ S), so a perfect mirror peaks at 1 and any mirror's peak is its Strehl ratio:
 Three ways to the integral
 --------------------------
 ``intensity(surface, λ, points)``, surfaces of revolution lit on axis (SPHERICAL, PARABOLIC,
-CONIC): the field depends on (ρ, z) only. With t = h² over the disc (dA = π dt per ring) and
-R₀ = √(h² + ρ² + (z − sag)²), the azimuthal integral of exp(ik|P − S|) is 2π exp(ikR₀)
-J₀(kρh/R₀) when |P − S| = √(R₀² − 2ρh cos φ) is taken to first order in ρh; the phase dropped is
-at most kρ²h²/(2R₀³) (``radial_phase_error``: 1e-4 rad 30 Airy radii off the axis of an f/5
-mirror of 1 m focal length at 550 nm; it grows with ρ², so far from the axis, on deep caustics,
-use the pupil sum). The remaining 1-D integral is smooth in t and is taken by composite
-Gauss–Legendre quadrature, with one 8-node panel per wave of phase the integrand turns through
-(counted for each chunk of points), so its error is far below the model's.
+CONIC): the field depends on (ρ, z) only. Over each ring of the pupil (radius h, dA = h dh dφ)
+the distance |P − S| = √(A − B cos φ) runs from D₊ (φ = 0) to D₋ (φ = π); the exact change of
+variable |P − S| = α − β cos ψ (Chester, Friedman & Ursell's uniform mapping) keeps every phase
+exact, and the amplitude, interpolated through ψ = 0, π/2 and π, integrates over the ring to
+J₀, J₁ and J₂ of kβ (``_azimuthal``). What that drops is of relative size (2ρh/R₀²)³
+(``radial_error``: 1e-9 thirty Airy radii off the axis of an f/5 mirror of 1 m focal length at
+550 nm). The remaining integral over u = h/a is smooth and is taken by composite Gauss–Legendre
+quadrature, its panels spread by the phase the integrand turns through (one 8-node panel per
+wave, counted for each chunk of points), so its error is far below the model's.
 
 ``intensity(..., method="PUPIL")`` (and the trough, CYLINDRICAL, which has no axis of
 symmetry): the 2-D integral summed over a square lattice of the aperture, its spacing chosen per
@@ -59,7 +60,7 @@ Work is bounded: points are taken in chunks whose working arrays hold at most ``
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import j0
+from scipy.special import j0, j1
 
 from .errors import OpticsError
 from .traversal import check_memory
@@ -104,18 +105,17 @@ def reference_amplitude(aperture_radius: float, focal_length: float, wavelength:
     return float(np.pi / (wavelength * c) * (2.0 * (q - f) / q - np.log1p(c * a * a / f)))
 
 
-def radial_phase_error(surface, wavelength: float, points) -> np.ndarray:
-    """Upper bound of the phase (radians) the radial method drops at each point: kρ²a²/(2R₀³)."""
-    lam, p = _check(wavelength, points, 1.0)
+def radial_error(surface, points) -> np.ndarray:
+    """The relative size of what the radial method drops at each point: (2ρa/R₀²)³, R₀ bounded
+    below by the point's distance from the nearest part of the mirror's height range."""
+    _, p = _check(1.0, points, 1.0)
     a = surface.aperture / 2
-    rho2 = p[:, 0] ** 2 + p[:, 1] ** 2
+    rho = np.hypot(p[:, 0], p[:, 1])
     s_rim = float(surface.sag(a, 0.0))
-    # R₀ is smallest where the mirror comes closest to P: bound it from below.
     dz = np.minimum(np.abs(p[:, 2]), np.abs(p[:, 2] - s_rim))
     dz = np.where((p[:, 2] > 0) & (p[:, 2] < s_rim), 0.0, dz)
-    r0 = np.sqrt(rho2 + dz**2)
-    with np.errstate(divide="ignore"):
-        return 2 * np.pi / lam * rho2 * a * a / (2.0 * np.maximum(r0, 1e-300) ** 3)
+    r02 = np.maximum(rho * rho + dz * dz, 1e-300)
+    return np.minimum(2 * rho * a / r02, 1.0) ** 3
 
 
 # -- the radial integral (surfaces of revolution, on axis) -------------------------------
@@ -127,78 +127,128 @@ def _sag_t(surface, t):
     return t / (R * (1.0 + np.sqrt(1.0 - kappa * t / R**2)))
 
 
-def _radial_cycles(surface, k, rho, z):
-    """Waves of phase the radial integrand turns through over t ∈ [0, a²], for each point: the
-    total variation of k(R₀ − sag) (from its derivative, smooth in t, at 65 samples) plus the
-    argument of J₀ (which turns about once per π of it)."""
-    a2 = (surface.aperture / 2) ** 2
+COARSE_U = np.linspace(0.0, 1.0, 129)  # where the phase rates are sampled (u = h/a)
+
+
+def _rates(surface, k, rho, z):
+    """|dΦ/du| at COARSE_U for each point (rows), u = h/a: the rate of the phase k(|P − S| − sag)
+    (from its derivative, taken at the ring's mean distance R₀) plus that of the Bessel functions'
+    argument kβ ≈ kρh/R₀, about kρa/R₀ in u (uniform: why the integral runs over u rather than
+    h²). Both are smooth in u, so 129 samples see them whole."""
+    a = surface.aperture / 2
     R, kappa = surface.radius_of_curvature, 1.0 + surface.k
-    t = np.linspace(0.0, a2, 65)
+    u = COARSE_U
+    t = (a * u) ** 2
     s = _sag_t(surface, t)
     ds = 1.0 / (2.0 * np.sqrt(R**2 - kappa * t))  # d sag / dt = 1/(2w)
-    out = np.empty(len(rho))
-    for i in range(0, len(rho), 4096):  # bounded working memory
-        r, zz = rho[i : i + 4096, None], z[i : i + 4096, None]
-        dz = zz - s
-        r0 = np.sqrt(t + r * r + dz * dz)
-        rate = np.abs(k * ((1.0 - 2.0 * dz * ds) / (2.0 * r0) - ds))
-        variation = np.sum(0.5 * (rate[:, 1:] + rate[:, :-1]) * np.diff(t), axis=1)
-        bessel = k * r[:, 0] * np.sqrt(a2) / r0.min(axis=1)
-        out[i : i + 4096] = (variation + bessel) / (2 * np.pi)
-    return out
+    r, zz = rho[:, None], z[:, None]
+    dz = zz - s
+    r0 = np.sqrt(t + r * r + dz * dz)
+    phase = np.abs(k * ((1.0 - 2.0 * dz * ds) / (2.0 * r0) - ds)) * (2 * a * a * u)
+    return phase + k * r * a / r0
 
 
-def _gauss_panels(n_panels: int, length: float):
+def _cycles(rates):
+    """Waves of phase turned through over the pupil, per row of rates."""
+    return np.sum(0.5 * (rates[:, 1:] + rates[:, :-1]), axis=1) * (COARSE_U[1] - COARSE_U[0]) / (2 * np.pi)
+
+
+def _panels(rate):
+    """Gauss–Legendre nodes and weights in u ∈ [0, 1], PANELS_PER_WAVE panels per wave of the rate
+    profile (panel edges spread so each holds an equal share of the phase) and three more."""
+    cum = np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(COARSE_U))))
+    n = int(np.ceil(PANELS_PER_WAVE * cum[-1] / (2 * np.pi))) + 3
+    # Equal shares of phase, blended with equal lengths so no panel is empty where the rate is 0.
+    edges = 0.5 * (np.interp(np.linspace(0.0, cum[-1], n + 1), cum, COARSE_U) + np.linspace(0.0, 1.0, n + 1))
     x, w = np.polynomial.legendre.leggauss(GL_NODES)
-    edges = np.linspace(0.0, length, n_panels + 1)
     half = 0.5 * np.diff(edges)
     nodes = (edges[:-1, None] + half[:, None] * (x[None, :] + 1.0)).ravel()
-    weights = (half[:, None] * w[None, :]).ravel()
-    return nodes, weights
+    return nodes, (half[:, None] * w[None, :]).ravel()
+
+
+def _azimuthal(k, t, s, rho, z):
+    """The integrand of the t integral: (1/2π) ∫₀^{2π} exp(ik(|P − S| − sag)) (z − sag)/|P − S|² dφ
+    for nodes (t, sag) and points (ρ, z) (broadcast: points down, nodes across).
+
+    |P − S| = √(A − B cos φ), A = h² + ρ² + (z − sag)², B = 2ρh, runs monotonically from D₊ = √(A − B)
+    (φ = 0) to D₋ = √(A + B) (φ = π). The exact change of variable |P − S| = α − β cos ψ, α and β
+    fixed by those two ends, turns the integral into ∫ G(ψ) exp(ik(α − β cos ψ)) dψ with no phase
+    error at all (Chester, Friedman & Ursell's uniform mapping); G, the amplitude times dφ/dψ, is
+    smooth and known exactly at ψ = 0, π/2 and π, so G ≈ p + q cos ψ + r cos 2ψ through them, and
+    each term integrates to a Bessel function: 2π exp(ikα) (p J₀ − i q J₁ − r J₂)(kβ). What is left
+    out is G's third and higher harmonics, of relative size (B/A)³ (``radial_error``)."""
+    h = np.sqrt(t)
+    dz = z - s
+    dz2 = dz * dz
+    Dp2 = (rho - h) ** 2 + dz2
+    Dm2 = (rho + h) ** 2 + dz2
+    Dp, Dm = np.sqrt(Dp2), np.sqrt(Dm2)
+    A = 0.5 * (Dp2 + Dm2)
+    B = 2.0 * rho * h
+    alpha = 0.5 * (Dp + Dm)
+    beta = B / (Dp + Dm)  # (D₋ − D₊)/2 without the cancellation
+    # dφ/dψ at the ends is √(D/α); at ψ = π/2, |P − S| = α and dφ/dψ = 1/(α sin φ), with
+    # cos φ = (A − α²)/B = B / (2(A + D₊D₋)).
+    g0 = dz / Dp2 * np.sqrt(Dp / alpha)
+    gpi = dz / Dm2 * np.sqrt(Dm / alpha)
+    cos_h = B / (2.0 * (A + Dp * Dm))
+    gh = dz / (alpha * alpha * np.sqrt(1.0 - cos_h * cos_h))
+    p = 0.25 * (g0 + gpi + 2.0 * gh)
+    q = 0.5 * (g0 - gpi)
+    r = 0.25 * (g0 + gpi - 2.0 * gh)
+    x = k * beta
+    b0, b1 = j0(x), j1(x)
+    # J₂ = 2J₁/x − J₀ (the recurrence), by its series x²/8 near 0 where the recurrence cancels.
+    small = x < 1e-2
+    b2 = np.where(small, x * x / 8.0, 2.0 * b1 / np.where(small, 1.0, x) - b0)
+    return (p * b0 - r * b2 - 1j * (q * b1)) * np.exp(1j * (k * (alpha - s)))
 
 
 def _radial_field(surface, lam, rho, z, budget):
-    """∫₀^{a²} exp(ik(R₀ − sag)) J₀(kρh/R₀) (z − sag)/R₀² dt at each (ρ, z): U·iλ/π."""
+    """∫₀^{a²} (1/2π)∫ exp(ik(|P − S| − sag)) (z − sag)/|P − S|² dφ dt at each (ρ, z): U·iλ/π."""
     k = 2 * np.pi / lam
-    a2 = (surface.aperture / 2) ** 2
-    cycles = _radial_cycles(surface, k, rho, z)
+    a = surface.aperture / 2
+    rates = np.empty((len(rho), len(COARSE_U)))
+    for i in range(0, len(rho), 4096):  # bounded working memory
+        rates[i : i + 4096] = _rates(surface, k, rho[i : i + 4096], z[i : i + 4096])
+    cycles = _cycles(rates)
     order = np.argsort(cycles, kind="stable")  # chunks of points needing alike panel counts
     out = np.empty(len(rho), dtype=complex)
 
-    def panels_of(idx):
-        return int(np.ceil(PANELS_PER_WAVE * cycles[order[idx]])) + 2
+    def nodes_of(idx):
+        return (int(np.ceil(PANELS_PER_WAVE * cycles[order[idx]])) + 3) * GL_NODES
 
     i = 0
     while i < len(order):
-        # A chunk sized by its first point's panel count, shrunk to fit its last (most demanding) one.
-        j = min(len(order), i + max(1, budget // (panels_of(i) * GL_NODES)))
-        while j - i > 1 and panels_of(j - 1) * GL_NODES * (j - i) > budget:
-            j = i + max(1, budget // (panels_of(j - 1) * GL_NODES))
-        panels = panels_of(j - 1)
-        t, w = _gauss_panels(panels, a2)
-        s = _sag_t(surface, t)
+        # A chunk sized by its first point's node count, shrunk to fit its last (most demanding) one.
+        j = min(len(order), i + max(1, budget // nodes_of(i)))
+        while j - i > 1 and nodes_of(j - 1) * (j - i) > budget:
+            j = i + max(1, budget // nodes_of(j - 1))
         sel = order[i:j]
-        r, zz = rho[sel, None], z[sel, None]
-        dz = zz - s
-        r0 = np.sqrt(t + r * r + dz * dz)
-        amp = dz / (r0 * r0) * j0(k * r * np.sqrt(t) / r0)
-        phase = k * (r0 - s)
-        out[sel] = (amp * np.exp(1j * phase)) @ w
+        u, w = _panels(rates[sel].max(axis=0))
+        t = (a * u) ** 2
+        out[sel] = _azimuthal(k, t, _sag_t(surface, t), rho[sel, None], z[sel, None]) @ (w * 2 * a * a * u)
         i = j
     return out
 
 
-def _radial_intensity(surface, lam, p, budget):
+def _distinct_rho_z(surface, p):
+    """(ρ, z) of the distinct points and, for each point, its index among them. The field depends
+    on (ρ, z) alone: points at the same distance from the axis (a grid's mirror-image cells) are
+    computed once. Rounding at 1e-12 of the scene's size moves nothing."""
     rho = np.hypot(p[:, 0], p[:, 1])
     z = p[:, 2]
-    # The field depends on (ρ, z) alone: points at the same distance from the axis (a grid's
-    # mirror-image cells) are computed once. Rounding at 1e-12 of the scene's size moves nothing.
     scale = 1e-12 * max(float(np.abs(p).max(initial=0.0)), surface.aperture)
     key = np.round(np.stack([rho, z], axis=1) / scale)
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    field = _radial_field(surface, lam, rho[first], z[first], budget)
+    return rho[first], z[first], np.ravel(inverse)
+
+
+def _radial_intensity(surface, lam, p, budget):
+    rho, z, inverse = _distinct_rho_z(surface, p)
+    field = _radial_field(surface, lam, rho, z, budget)
     ref = reference_amplitude(surface.aperture / 2, surface.paraxial_focus, lam) * lam / np.pi
-    return (np.abs(field) ** 2 / ref**2)[np.ravel(inverse)]
+    return (np.abs(field) ** 2 / ref**2)[inverse]
 
 
 # -- sums over samples: the pupil lattice and the rays ------------------------------------
@@ -308,23 +358,64 @@ def _pupil_intensity(surface, lam, p, budget):
     return out
 
 
-def intensity(surface, wavelength: float, points, method: str = "AUTO", max_memory_mb: float = 256.0) -> np.ndarray:
-    """Normalised intensity (an aberration-free mirror of the same aperture and focal length peaks
-    at 1) of the on-axis collimated beam reflected by ``surface`` (a MirrorSurface, in its own
-    frame), at ``points`` (N×3, the mirror's frame; wavelength in the same units). ``method``
-    AUTO takes the radial integral for surfaces of revolution and the pupil lattice for the
-    trough; RADIAL or PUPIL force one (see the module notes for what each approximates)."""
-    lam, p = _check(wavelength, points, max_memory_mb)
-    surface.validate()
+def _method(surface, method: str) -> str:
     if method not in METHODS:
         raise OpticsError(f"Unknown method {method!r}; expected one of {', '.join(METHODS)}")
     if method == "RADIAL" and surface.shape not in REVOLUTION:
         raise OpticsError(f"The radial method needs a surface of revolution, not {surface.shape.lower()}")
+    if method == "AUTO":
+        return "RADIAL" if surface.shape in REVOLUTION else "PUPIL"
+    return method
+
+
+def work_estimate(surface, wavelength: float, points, method: str = "AUTO") -> float:
+    """Point × sample evaluations ``intensity`` would make (each costs some tens of nanoseconds):
+    for the radial integral its nodes over the distinct (ρ, z), for the pupil lattice its samples
+    over the points (the lattice of 2048 points spread through them)."""
+    lam, p = _check(wavelength, points, 1.0)
+    if len(p) == 0:
+        return 0.0
+    k = 2 * np.pi / lam
+    if _method(surface, method) == "RADIAL":
+        rho, z, _ = _distinct_rho_z(surface, p)
+        cycles = np.concatenate(
+            [_cycles(_rates(surface, k, rho[i : i + 4096], z[i : i + 4096])) for i in range(0, len(rho), 4096)]
+        )
+        return float(np.sum(np.ceil(PANELS_PER_WAVE * cycles) + 3) * GL_NODES)
+    pick = p[np.linspace(0, len(p) - 1, min(len(p), 2048)).astype(int)]
+    spacing = _pupil_spacing(surface, k, pick)
+    return float(len(p)) * surface.aperture * max(surface.aperture, surface.trough_length) / spacing**2
+
+
+def intensity(
+    surface,
+    wavelength: float,
+    points,
+    method: str = "AUTO",
+    max_memory_mb: float = 256.0,
+    max_work: float | None = None,
+) -> np.ndarray:
+    """Normalised intensity (an aberration-free mirror of the same aperture and focal length peaks
+    at 1) of the on-axis collimated beam reflected by ``surface`` (a MirrorSurface, in its own
+    frame), at ``points`` (N×3, the mirror's frame; wavelength in the same units). ``method``
+    AUTO takes the radial integral for surfaces of revolution and the pupil lattice for the
+    trough; RADIAL or PUPIL force one (see the module notes for what each approximates).
+    ``max_work`` refuses, before computing, more evaluations than that (``work_estimate``)."""
+    lam, p = _check(wavelength, points, max_memory_mb)
+    surface.validate()
+    method = _method(surface, method)
     if len(p) == 0:
         return np.zeros(0)
+    if max_work is not None:
+        work = work_estimate(surface, lam, p, method)
+        if work > max_work:
+            raise OpticsError(
+                f"The diffraction integral would need {work:.2g} evaluations (more than {max_work:.2g}): "
+                "use fewer points, a box nearer the focus, or a longer wavelength"
+            )
     budget = _budget(max_memory_mb)
     check_memory(budget * BYTES_PER_ELEMENT, "The diffraction integral's working arrays", max_memory_mb * 1.01)
-    if method == "PUPIL" or (method == "AUTO" and surface.shape not in REVOLUTION):
+    if method == "PUPIL":
         return _pupil_intensity(surface, lam, p, budget)
     return _radial_intensity(surface, lam, p, budget)
 

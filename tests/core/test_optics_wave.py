@@ -16,7 +16,7 @@ from ffmg_addon.optics.cast import cast_mesh, trace_surface_world
 from ffmg_addon.optics.errors import OpticsError
 from ffmg_addon.optics.params import RayParams
 from ffmg_addon.optics.sources import Source
-from ffmg_addon.optics.wave import diffraction_box, intensity, radial_phase_error, ray_intensity, ray_phase_step
+from ffmg_addon.optics.wave import diffraction_box, intensity, radial_error, ray_intensity, ray_phase_step
 
 LAM = 550e-9
 F5 = MirrorSurface("PARABOLIC", 2.0, 0.2)  # f = 1, D = 0.2: f/5
@@ -194,17 +194,31 @@ def test_mesh_mirror_rays_approach_the_exact_focus_as_the_mesh_refines():
     assert strehl[1] > 0.95
 
 
-def test_phase_error_bound_and_the_box_around_the_focus():
+def test_error_bound_and_the_box_around_the_focus():
     lo, hi = diffraction_box(F5, LAM)
     # The perfect focus: centred on it, 2 × 4λN² along the axis each side and 6 Airy radii across.
     np.testing.assert_allclose(0.5 * (lo + hi), [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(hi - lo, [12 * 1.22 * LAM * 5, 12 * 1.22 * LAM * 5, 16 * LAM * 25], rtol=1e-9)
     p = np.array([[30 * 1.22 * LAM * 5, 0.0, 1.0]])
-    bound = radial_phase_error(F5, LAM, p)[0]
-    # k ρ² a² / (2 R₀³) with R₀ ≥ f − sag(a) (the rim's height above the vertex).
+    bound = radial_error(F5, p)[0]
+    # (2ρa/R₀²)³ with R₀ ≥ f − sag(a) (the rim's height above the vertex).
     r0 = 1.0 - 0.01 / 4
-    assert bound == pytest.approx(2 * np.pi / LAM * p[0, 0] ** 2 * 0.01 / (2 * r0**3), rel=1e-6)
-    assert bound < 1e-3
+    assert bound == pytest.approx((2 * p[0, 0] * 0.1 / r0**2) ** 3, rel=1e-6)
+    assert bound < 1e-8
+
+
+def test_radial_integral_and_pupil_lattice_agree_off_the_axis():
+    """Two ways to the same integral, far into the rings (where the Airy formula, a paraxial
+    mapping of the pupil, drifts off): the ring integral by the uniform mapping, the lattice by
+    brute force; values a millionth of the peak agree to a few percent, nearer ones far better."""
+    surface = MirrorSurface("SPHERICAL", 0.2, 0.04)  # f/2.5, 0.3 waves of W040: rings still clear
+    rho = np.array([5e-6, 20e-6, 50e-6, 100e-6])
+    for dz in (0.0, -2e-4):
+        pts = np.stack([0.6 * rho, 0.8 * rho, np.full(4, 0.1 + dz)], axis=1)
+        a = intensity(surface, LAM, pts, method="RADIAL")
+        b = intensity(surface, LAM, pts, method="PUPIL")
+        np.testing.assert_allclose(a[:3], b[:3], rtol=3e-3)
+        np.testing.assert_allclose(a[3], b[3], rtol=0.03)
 
 
 def test_refusals():
