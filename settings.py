@@ -24,10 +24,10 @@ from bpy.props import (
 
 from .ffmg_addon.foil.params import FoilParams
 from .ffmg_addon.optics.errors import OpticsError
-from .ffmg_addon.optics.params import RayParams
+from .ffmg_addon.optics.params import RayParams, WaveParams
 from .ffmg_addon.optics.sources import Source
 
-PARAM_CLASSES = (FoilParams, RayParams)
+PARAM_CLASSES = (FoilParams, RayParams, WaveParams)
 
 _PASSTHROUGH = ("min", "max", "soft_min", "soft_max", "subtype", "unit", "step", "precision")
 
@@ -104,7 +104,7 @@ FFMG_SceneSettings = type(
     (bpy.types.PropertyGroup,),
     {
         "__annotations__": {**_annotations(), **SCENE_ONLY},
-        "__doc__": "FFMG settings: the paper's foil parameters and the ray-tracing parameters",
+        "__doc__": "FFMG settings: the paper's foil parameters, the ray-tracing and the wave-optics parameters",
         "__module__": __name__,
     },
 )
@@ -116,6 +116,10 @@ def foil_params(scene) -> FoilParams:
 
 def ray_params(scene) -> RayParams:
     return params_from_settings(scene.ffmg, RayParams)
+
+
+def wave_params(scene) -> WaveParams:
+    return params_from_settings(scene.ffmg, WaveParams)
 
 
 def reset_to_defaults(settings, cls=None) -> None:

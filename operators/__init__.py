@@ -3,9 +3,9 @@
 Modules follow the data flow: mirror → rays → grid → cloud → foil → frames → video.
 """
 
-from . import align, detector, diagnostics, foil_run, mirror, playback, rays, render, segments, sources, validate
+from . import align, detector, diagnostics, foil_run, mirror, playback, rays, render, segments, sources, validate, wave
 
-_modules = [mirror, segments, sources, rays, detector, align, foil_run, playback, validate, diagnostics, render]
+_modules = [mirror, segments, sources, rays, wave, detector, align, foil_run, playback, validate, diagnostics, render]
 
 
 def register():

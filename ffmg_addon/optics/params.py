@@ -154,7 +154,10 @@ class WaveParams:
         precision=4,
     )
     wave_grid: str = param(
-        "RAYS", "Where to compute the intensity (rays are counted on the same grid)", items=WAVE_GRIDS
+        "FOCUS",
+        "Where to compute the intensity (the rays are counted on the same grid); meshes not made by Add Mirror "
+        "always use the ray grid",
+        items=WAVE_GRIDS,
     )
     wave_volume: bool = param(
         False,

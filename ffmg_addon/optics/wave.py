@@ -71,6 +71,7 @@ PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1
 BYTES_PER_ELEMENT = 12 * 8  # a chunk's point × node working arrays: a dozen float64 (complex counts two)
 REVOLUTION = ("SPHERICAL", "PARABOLIC", "CONIC")
 METHODS = ("AUTO", "RADIAL", "PUPIL")
+MIN_APERTURE_WAVES = 20  # Kirchhoff's boundary values need an aperture many wavelengths across
 
 
 def _check(wavelength, points, max_memory_mb):
@@ -232,20 +233,20 @@ def _radial_field(surface, lam, rho, z, budget):
     return out
 
 
-def _distinct_rho_z(surface, p):
+def _distinct_rho_z(p, lam):
     """(ρ, z) of the distinct points and, for each point, its index among them. The field depends
     on (ρ, z) alone: points at the same distance from the axis (a grid's mirror-image cells) are
-    computed once. Rounding at 1e-12 of the scene's size moves nothing."""
+    computed once. Coordinates are matched to λ/1000 (a phase of 2π/1000 at most, far below any
+    feature of the field, which changes over λ/2 at the least)."""
     rho = np.hypot(p[:, 0], p[:, 1])
     z = p[:, 2]
-    scale = 1e-12 * max(float(np.abs(p).max(initial=0.0)), surface.aperture)
-    key = np.round(np.stack([rho, z], axis=1) / scale)
+    key = np.round(np.stack([rho, z], axis=1) / (1e-3 * lam))
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     return rho[first], z[first], np.ravel(inverse)
 
 
 def _radial_intensity(surface, lam, p, budget):
-    rho, z, inverse = _distinct_rho_z(surface, p)
+    rho, z, inverse = _distinct_rho_z(p, lam)
     field = _radial_field(surface, lam, rho, z, budget)
     ref = reference_amplitude(surface.aperture / 2, surface.paraxial_focus, lam) * lam / np.pi
     return (np.abs(field) ** 2 / ref**2)[inverse]
@@ -377,7 +378,7 @@ def work_estimate(surface, wavelength: float, points, method: str = "AUTO") -> f
         return 0.0
     k = 2 * np.pi / lam
     if _method(surface, method) == "RADIAL":
-        rho, z, _ = _distinct_rho_z(surface, p)
+        rho, z, _ = _distinct_rho_z(p, lam)
         cycles = np.concatenate(
             [_cycles(_rates(surface, k, rho[i : i + 4096], z[i : i + 4096])) for i in range(0, len(rho), 4096)]
         )
@@ -403,6 +404,11 @@ def intensity(
     ``max_work`` refuses, before computing, more evaluations than that (``work_estimate``)."""
     lam, p = _check(wavelength, points, max_memory_mb)
     surface.validate()
+    if surface.aperture < MIN_APERTURE_WAVES * lam:
+        raise OpticsError(
+            f"The mirror is {surface.aperture / lam:.3g} wavelengths across: scalar diffraction from its "
+            f"surface needs at least {MIN_APERTURE_WAVES}"
+        )
     method = _method(surface, method)
     if len(p) == 0:
         return np.zeros(0)

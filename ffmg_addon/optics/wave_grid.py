@@ -33,7 +33,11 @@ from .params import RayParams, WaveParams
 from .trace import exact_similarity, similarity_scale, transform_points
 from .wave import airy_radius, diffraction_box, intensity, radial_error, ray_intensity
 
-MAX_WORK = 2.0e9  # point × sample evaluations (tens of nanoseconds each): about a minute on 2 cores
+# Point × sample evaluations allowed, each about 1.2 µs for the ring integral (three Bessel functions
+# and a complex exponential) and 70 ns for a ray's wavelet, measured on this project's 2-core machine:
+# about a minute of work either way.
+MAX_WORK = 5.0e7
+MAX_RAY_WORK = 5.0e8
 MIN_RAYS = 1000  # fewer rays than this would leave a noise floor above 0.1% of the peak
 MAX_SLICE_SIDE = 1024  # pixels of an axis slice along each side
 
@@ -62,12 +66,24 @@ def _corners(lo, hi):
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
-def focus_box(surface: MirrorSurface, matrix, wavelength: float):
-    """The world-space box (lo, hi) around the diffraction box of the mirror's focus."""
+def focus_box(surface: MirrorSurface, matrix, wavelength: float, resolution: int):
+    """The world-space box (lo, hi) around the diffraction box of the mirror's focus, padded so
+    that make_grid gives an odd number of cells across every side but the longest: the axis then
+    runs through cell centres, not along cell walls (where a perfect focus would fall between
+    four cells)."""
     m, scale = _local_frame(matrix)
     lo, hi = diffraction_box(surface, wavelength / scale)
     world = transform_points(m, _corners(lo, hi))
-    return world.min(axis=0), world.max(axis=0)
+    lo, hi = world.min(axis=0), world.max(axis=0)
+    ext, centre = hi - lo, (lo + hi) / 2
+    longest = int(np.argmax(ext))
+    cell = ext[longest] / max(1, int(resolution))
+    for i in range(3):
+        if i != longest:
+            n = max(1, int(np.ceil(ext[i] / cell - 1e-9)))
+            n += 1 - n % 2
+            ext[i] = (n - 0.5) * cell  # make_grid rounds this up to n cells
+    return centre - ext / 2, centre + ext / 2
 
 
 def _thinned(records, keep: int):
@@ -108,7 +124,7 @@ def _evaluator(mirror, matrix, wavelength, params: RayParams, records, n_points:
         f = _mesh_focal_length(mirror, m)
     axis = m[:3, 2] / np.linalg.norm(m[:3, 2])
     rays = int(np.count_nonzero(records.valid))
-    budget = int(MAX_WORK // max(n_points, 1))
+    budget = int(MAX_RAY_WORK // max(n_points, 1))
     if rays > budget:
         if params.sampling != "RANDOM":
             raise OpticsError(
@@ -160,16 +176,15 @@ def wave_cast(
     problems = validate(wave)
     if problems:
         raise OpticsError("; ".join(problems))
-    box = None
+    box, where = None, "rays"
     if wave.wave_grid == "FOCUS":
-        if not isinstance(mirror, MirrorSurface):
-            raise OpticsError(
-                "The Focus box needs a mirror made by Add Mirror (its exact focus); use the ray grid for meshes"
-            )
-        box = focus_box(mirror, matrix, wave.wavelength)
+        if isinstance(mirror, MirrorSurface):
+            box, where = focus_box(mirror, matrix, wave.wavelength, params.grid_resolution), "focus"
+        else:
+            where = "rays (a mesh has no exact focus)"
     result = cast(mirror, params, extra_sources, box, intersector, matrix)
     grid = result.density.grid
-    stats = {"wavelength": float(wave.wavelength), "intensity_floor": float(wave.intensity_floor)}
+    stats = {"wavelength": float(wave.wavelength), "intensity_floor": float(wave.intensity_floor), "wave_grid": where}
     t0 = time.perf_counter()
     evaluate = _evaluator(mirror, matrix, wave.wavelength, params, result.records, grid.size, stats)
     values = evaluate(grid.centers(np.arange(grid.size))).reshape(grid.shape)
