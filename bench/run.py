@@ -12,7 +12,9 @@ Sections:
    iteration, total time and peak memory, beside CGAL on the same clouds;
 3. where an iteration's time goes: the output of ``bench/bench_floor.py`` (the guarded iteration by
    phase, and the paper's bare Step 3 through the core and as lean as numpy allows);
-4. optics: the output of ``bench/bench_optics.py`` (another engineer's script), at several ray counts.
+4. optics: the output of ``bench/bench_optics.py`` (another engineer's script), at several ray counts;
+5. wave optics: the output of ``bench/bench_wave.py``, the diffraction intensity on 64³ grids around
+   the focus of three mirrors (issue 17: at most 30 s each).
 
 Every case runs in its own subprocess (``--worker``), so a crash or a hang costs only that case
 and ``ru_maxrss`` is that case's peak memory. Time is bounded: a global budget is shared out over
@@ -412,7 +414,7 @@ class Plan:
                 # what the goals are read from: these run in full whenever the time left holds them,
                 # whatever the long scaling cases after them are owed.
                 share = min(nominal, max(self.clock.remaining(), 0.0))
-            if task.get("kind") in ("optics", "floor"):
+            if task.get("kind") in ("optics", "floor", "wave"):
                 res = run_script(task, max(share, 0.5 * nominal), max(20.0, self.clock.remaining() + 30.0))
             elif share < 0.5 * overhead or (budget and share - overhead < min(2.0, 0.25 * budget)):
                 res = {"task": task, "ok": False, "error": "skipped: time", "skipped": True}
@@ -433,7 +435,7 @@ class Plan:
 def _short(res):
     if not res.get("ok"):
         return res.get("error", "failed")
-    if res.get("task", {}).get("kind") in ("optics", "floor"):
+    if res.get("task", {}).get("kind") in ("optics", "floor", "wave"):
         return f"{res.get('seconds', 0):.1f} s"
     m = res.get("metrics", {})
     parts = [f"{res.get('seconds', 0):.2f} s", f"V={m.get('vertices')}"]
@@ -560,6 +562,11 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
             plan.add(
                 "optics", tuple(args), {"kind": "optics", "script": "bench_optics.py", "args": args}, overhead=nominal
             )
+    if not a.no_wave:
+        # (nominal seconds measured here): three 64³ grids, 1-2 s, 2 s and 18-22 s
+        args = ["--n", "32"] if q else []
+        task = {"kind": "wave", "script": "bench_wave.py", "args": args}
+        plan.add("wave", tuple(args), task, overhead=5.0 if q else 30.0)
     if not a.no_floor:
         # (nominal seconds measured here): two foils run 60 iterations, then 3 × 20 timed, four ways
         args = ["--levels", "2,3", "--warmup", "10", "--iterations", "5", "--repeat", "1"] if q else []
@@ -972,6 +979,21 @@ def optics_section(results) -> list[str]:
     return out
 
 
+def wave_section(results) -> list[str]:
+    rows = [(k, r) for k, r in results.items() if k[0] == "wave"]
+    out = []
+    for (_, args), r in rows:
+        command = " ".join(["bench/bench_wave.py", *args])
+        out += ["## Wave optics (`bench/bench_wave.py`)", "", f"`{command}`", ""]
+        if r.get("markdown"):
+            out += [r["markdown"], ""]
+        elif r.get("stdout"):
+            out += ["```", r["stdout"].rstrip(), "```", ""]
+        if not r.get("ok"):
+            out += [f"*{r.get('error')}*", ""]
+    return out
+
+
 def floor_section(results) -> list[str]:
     rows = [(k, r) for k, r in results.items() if k[0] == "floor"]
     if not rows:
@@ -999,7 +1021,7 @@ def floor_section(results) -> list[str]:
 def failures_section(results) -> list[str]:
     out = []
     for k, r in results.items():
-        if r.get("ok") or r.get("skipped") or k[0] in ("optics", "floor"):
+        if r.get("ok") or r.get("skipped") or k[0] in ("optics", "floor", "wave"):
             continue
         out.append(f"- {k[0]} {k[1]}: {r.get('error')}")
         tb = r.get("traceback")
@@ -1086,6 +1108,7 @@ def write_report(path, a, results, info_lines, clock, load0, cgal_ok, cgal_info)
         ]
     lines += floor_section(results)
     lines += optics_section(results)
+    lines += wave_section(results)
     lines += failures_section(results)
     with open(path, "w") as fh:
         fh.write("\n".join(lines).rstrip() + "\n")
@@ -1104,6 +1127,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-scaling", action="store_true")
     ap.add_argument("--no-optics", action="store_true")
     ap.add_argument("--no-floor", action="store_true", help="skip bench/bench_floor.py (where the time goes)")
+    ap.add_argument("--no-wave", action="store_true", help="skip bench/bench_wave.py (wave optics on a 64³ grid)")
     ap.add_argument("--json", default="", help="also dump the raw results here")
     ap.add_argument("--worker", nargs=2, metavar=("TASK", "OUT"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)

@@ -68,7 +68,7 @@ from .traversal import check_memory
 DEFAULT_WAVELENGTH = 550e-9  # metres: green light, where the eye is most sensitive
 GL_NODES = 8  # Gauss–Legendre nodes per panel of the radial integral
 PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1e-6 of a panel's sum
-BYTES_PER_ELEMENT = 12 * 8  # a chunk's point × node working arrays: a dozen float64 (complex counts two)
+BYTES_PER_ELEMENT = 320  # a chunk's point × node working arrays: ~30 float64 temporaries of the ring integral (measured peak)
 REVOLUTION = ("SPHERICAL", "PARABOLIC", "CONIC")
 METHODS = ("AUTO", "RADIAL", "PUPIL")
 MIN_APERTURE_WAVES = 20  # Kirchhoff's boundary values need an aperture many wavelengths across
