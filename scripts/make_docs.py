@@ -19,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from ffmg_addon.foil.params import FoilParams  # noqa: E402
-from ffmg_addon.optics.params import RayParams  # noqa: E402
+from ffmg_addon.optics.params import RayParams, WaveParams  # noqa: E402
 
 README = os.path.join(ROOT, "README.md")
 
@@ -96,7 +96,7 @@ def table(cls, with_paper: bool) -> str:
 
 
 def render(text: str) -> str:
-    for key, cls, paper in (("foil", FoilParams, True), ("rays", RayParams, False)):
+    for key, cls, paper in (("foil", FoilParams, True), ("rays", RayParams, False), ("wave", WaveParams, False)):
         pattern = re.compile(rf"(<!-- params:{key} -->\n).*?(<!-- /params -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"README.md has no <!-- params:{key} --> … <!-- /params --> block")
