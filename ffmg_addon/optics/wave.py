@@ -68,7 +68,8 @@ from .traversal import check_memory
 DEFAULT_WAVELENGTH = 550e-9  # metres: green light, where the eye is most sensitive
 GL_NODES = 8  # Gauss–Legendre nodes per panel of the radial integral
 PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1e-6 of a panel's sum
-BYTES_PER_ELEMENT = 320  # a chunk's point × node working arrays: ~30 float64 temporaries of the ring integral (measured peak)
+# A chunk's point × node working arrays: ~30 float64 temporaries of the ring integral (the measured peak).
+BYTES_PER_ELEMENT = 320
 REVOLUTION = ("SPHERICAL", "PARABOLIC", "CONIC")
 METHODS = ("AUTO", "RADIAL", "PUPIL")
 MIN_APERTURE_WAVES = 20  # Kirchhoff's boundary values need an aperture many wavelengths across
@@ -495,12 +496,13 @@ def ray_phase_step(records, wavelength: float, points) -> float:
         return float("inf")
     v = np.asarray(records.valid, dtype=bool)
     d = records.direction[v]
-    # The beam's cross-section per ray, from the hits' spread across the mean direction.
+    # The beam's cross-section per ray, from the hits' spread across the mean direction (taken as a
+    # uniformly lit disc, <r²> = a²/2: for other outlines the spacing is an estimate).
     c = d.mean(axis=0)
     c /= np.linalg.norm(c)
     q = hit - hit.mean(axis=0)
     q -= np.outer(q @ c, c)
-    area = np.pi * np.mean(np.einsum("ij,ij->i", q, q)) * 2.0  # a uniform disc: <r²> = a²/2
+    area = np.pi * np.mean(np.einsum("ij,ij->i", q, q)) * 2.0
     spacing = np.sqrt(area / len(hit))
     pick = np.linspace(0, len(hit) - 1, min(len(hit), 512)).astype(int)
     worst = 0.0
@@ -528,10 +530,7 @@ def diffraction_box(surface, wavelength: float, airy_radii: float = 6.0, depths:
     lam = float(wavelength)
     a, f = surface.aperture / 2, surface.paraxial_focus
     N = f / surface.aperture
-    if surface.shape == "CYLINDRICAL":
-        z_marginal = float(axial_crossing(surface, a))
-    else:
-        z_marginal = float(axial_crossing(surface, a))
+    z_marginal = float(axial_crossing(surface, a))  # the trough's section is the sphere's
     depth = depths * 4 * lam * N * N
     z0, z1 = min(z_marginal, f) - depth, max(z_marginal, f) + depth
     # The marginal ray's distance from the axis at the far end of the box bounds the blur.
