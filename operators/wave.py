@@ -31,7 +31,16 @@ from . import compat
 from .rays import FOCAL_BODY_KEY, mirror_of, store_stats
 
 WAVE_BODY_KEY = "ffmg_wave_body_of"
-WAVE_STAT_KEYS = ("wavelength", "intensity_floor", "peak_intensity", "wave_cells", "wave_seconds", "noise_floor")
+WAVE_STAT_KEYS = (
+    "wavelength",
+    "intensity_floor",
+    "peak_intensity",
+    "wave_cells",
+    "wave_seconds",
+    "noise_floor",
+    "phase_step",
+    "rays_summed",
+)
 
 
 def mirror_for(obj):
@@ -194,6 +203,11 @@ class FFMG_OT_compute_intensity(bpy.types.Operator):
             if cell is not None and cell > 4
             else ""
         )
+        if s.get("lattice_resolved") is False:
+            coarse += (
+                f"; the {params.sampling.lower()} beam's rays are too far apart for the phase here "
+                f"({s['phase_step']:.2g} rad a step): expect ghost images, or sample at random"
+            )
         self.report(
             {"WARNING"} if coarse else {"INFO"},
             f"Intensity on {result.intensity.size:,} cells ({s['wave_method']}, {s['wave_seconds']:.1f} s): "

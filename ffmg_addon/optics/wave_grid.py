@@ -31,7 +31,7 @@ from .cast import CastResult, cast
 from .errors import OpticsError
 from .params import RayParams, WaveParams
 from .trace import exact_similarity, similarity_scale, transform_points
-from .wave import airy_radius, diffraction_box, intensity, radial_error, ray_intensity
+from .wave import airy_radius, diffraction_box, intensity, radial_error, ray_intensity, ray_phase_step
 
 # Point × sample evaluations allowed, each about 1.2 µs for the ring integral (three Bessel functions
 # and a complex exponential) and 70 ns for a ray's wavelet, measured on this project's 2-core machine:
@@ -142,6 +142,8 @@ def _evaluator(mirror, matrix, wavelength, params: RayParams, records, n_points:
     stats["rays_summed"] = rays
     if params.sampling == "RANDOM":
         stats["noise_floor"] = 1.0 / max(1, rays // max(1, len(np.unique(records.source))))
+    else:
+        stats["lattice_resolved"] = None  # filled in by wave_cast from the grid's points
 
     def summed(points):
         return ray_intensity(records, wavelength, points, f, m[:3, 3], axis)
@@ -187,7 +189,13 @@ def wave_cast(
     stats = {"wavelength": float(wave.wavelength), "intensity_floor": float(wave.intensity_floor), "wave_grid": where}
     t0 = time.perf_counter()
     evaluate = _evaluator(mirror, matrix, wave.wavelength, params, result.records, grid.size, stats)
-    values = evaluate(grid.centers(np.arange(grid.size))).reshape(grid.shape)
+    centres = grid.centers(np.arange(grid.size))
+    if "lattice_resolved" in stats:
+        # A lattice beam is sound only where it resolves the phase (else it shows ghost images).
+        step = ray_phase_step(result.records, wave.wavelength, centres)
+        stats["phase_step"] = step
+        stats["lattice_resolved"] = bool(step <= np.pi / 2)
+    values = evaluate(centres).reshape(grid.shape)
     stats["wave_seconds"] = time.perf_counter() - t0
     peak = float(values.max(initial=0.0))
     if not np.isfinite(peak) or peak <= 0:
