@@ -153,6 +153,7 @@ class FFMG_OT_compute_intensity(bpy.types.Operator):
     def execute(self, context):
         scene = context.scene
         params, wave = ray_params(scene), wave_params(scene)
+        images, path, written = [], None, None
         try:
             obj = mirror_for(context.active_object)
             mirror, matrix, intersector = mirror_of(context, obj, params.mesh_tracer != "NUMPY")
@@ -162,16 +163,21 @@ class FFMG_OT_compute_intensity(bpy.types.Operator):
             if wave.wave_volume and vdb is None:
                 raise OpticsError(
                     f"This Blender ({bpy.app.version_string}) has no OpenVDB Python module to write a volume: "
-                    "turn Volume off and use the slice images"
+                    "turn Wave Volume off and use the slice images"
                 )
-            path = None
             if vdb is not None:
                 check_memory(result.intensity.size * 8.0, "The intensity volume", params.max_memory_mb)
                 path = _volume_path(f"{obj.name} Intensity")
                 _write_volume(vdb, path, result.intensity)
+                written = path
             peak = result.stats["peak_intensity"]
-            images = [_slice_image(f"{obj.name} Intensity {k}", sl, peak) for k, sl in slices.items()]
+            for key, sl in slices.items():
+                images.append(_slice_image(f"{obj.name} Intensity {key}", sl, peak))
         except (OpticsError, MirrorError, OSError) as err:
+            for image in images:  # nothing half-built is left behind
+                bpy.data.images.remove(image)
+            if written is not None:
+                os.remove(written)
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
 

@@ -68,6 +68,7 @@ OPERATORS = {
     "step_foil": lambda: bpy.ops.ffmg.step_foil(iterations=2),
     "validate_foil": lambda: bpy.ops.ffmg.validate_foil(),
     "cast_rays": lambda: bpy.ops.ffmg.cast_rays(),
+    "compute_intensity": lambda: bpy.ops.ffmg.compute_intensity(),
     "add_detector": lambda: bpy.ops.ffmg.add_detector(),
     "analyze_spot": lambda: bpy.ops.ffmg.analyze_spot(),
     "optimize_focus": lambda: bpy.ops.ffmg.optimize_focus(),
@@ -103,7 +104,7 @@ MAY_WRAP = {"collinear"}
 
 
 @pytest.mark.parametrize("cloud", sorted(CLOUDS))
-@pytest.mark.parametrize("op", ["run_foil", "cast_rays"])
+@pytest.mark.parametrize("op", ["run_foil", "cast_rays", "compute_intensity"])
 def test_degenerate_meshes_are_refused_cleanly(op, cloud):
     obj = _mesh_object("Bad", CLOUDS[cloud])
     before = _inventory()
@@ -278,6 +279,7 @@ CHANGES_THE_FILE = [
     "FFMG_OT_cast_rays",
     "FFMG_OT_add_detector",
     "FFMG_OT_analyze_spot",
+    "FFMG_OT_compute_intensity",
     "FFMG_OT_optimize_focus",
     "FFMG_OT_run_foil",
     "FFMG_OT_step_foil",
