@@ -28,10 +28,10 @@ the distance |P − S| = √(A − B cos φ) runs from D₊ (φ = 0) to D₋ (φ
 variable |P − S| = α − β cos ψ (Chester, Friedman & Ursell's uniform mapping) keeps every phase
 exact, and the amplitude, interpolated through ψ = 0, π/2 and π, integrates over the ring to
 J₀, J₁ and J₂ of kβ (``_azimuthal``). What that drops is of relative size (2ρh/R₀²)³
-(``radial_error``: 1e-9 thirty Airy radii off the axis of an f/5 mirror of 1 m focal length at
-550 nm). The remaining integral over u = h/a is smooth and is taken by composite Gauss–Legendre
-quadrature, its panels spread by the phase the integrand turns through (one 8-node panel per
-wave, counted for each chunk of points), so its error is far below the model's.
+(``radial_error``: 1e-14 thirty Airy radii off the axis of an f/5 mirror of 1 m focal length at
+550 nm, 1e-8 a centimetre off it). The remaining integral over u = h/a is smooth and is taken
+by composite Gauss–Legendre quadrature, its panels spread by the phase the integrand turns
+through (one 8-node panel per wave, counted for each chunk of points), so its error is far below the model's.
 
 ``intensity(..., method="PUPIL")`` (and the trough, CYLINDRICAL, which has no axis of
 symmetry): the 2-D integral summed over a square lattice of the aperture, its spacing chosen per
@@ -52,7 +52,13 @@ What is exact and what is not: scalar theory (no polarisation) with Kirchhoff's 
 rim — which is accurate when the aperture is many wavelengths across and P is many wavelengths
 from the mirror. The inclination factor is taken about the axis, which matters only at large
 angles from it (it changes nothing at the focus of a perfect mirror). Only the last reflection
-radiates (rays met the mirror again are followed by their path length, not diffracted twice).
+radiates (rays that met the mirror again are followed by their path length, not diffracted
+twice).
+
+Why quadrature and not FFT propagation plane by plane: the grids here are a few cells across a
+focus and long along the axis, and cells may be far larger than the diffraction pattern; an FFT
+needs the whole field sampled at the pattern's scale over each plane, the direct integral only the
+points asked for, each exact.
 
 Work is bounded: points are taken in chunks whose working arrays hold at most ``max_memory_mb``.
 """
