@@ -12,7 +12,7 @@ from scipy import integrate, optimize
 from scipy.special import j1
 
 from ffmg_addon.mirrors import MirrorSurface, mirror_mesh
-from ffmg_addon.optics.cast import cast_mesh, trace_surface_world
+from ffmg_addon.optics.cast import cast_mesh, cast_surface, trace_surface_world
 from ffmg_addon.optics.errors import OpticsError
 from ffmg_addon.optics.params import RayParams
 from ffmg_addon.optics.sources import Source
@@ -177,6 +177,49 @@ def test_as_the_wavelength_shrinks_the_light_approaches_the_rays():
         gaps.append(np.abs(wave - rays).max())
     assert gaps[0] > 1.5 * gaps[1] > 2.25 * gaps[2]
     assert gaps[2] < 0.05
+
+
+def test_as_the_wavelength_shrinks_the_wave_focal_body_tends_to_the_ray_focal_body():
+    """The same f/5 sphere on one grid around its focus: each cell's light (the intensity averaged
+    over the cell's cross-section at its middle, in units of the incoming irradiance) against the
+    rays' (their summed path length in the cell × the pupil area per ray ÷ the cell's volume: the
+    geometric irradiance averaged over the cell). Over the ray focal body the two differ less and
+    less as λ shrinks, and the brightest cells are the same."""
+    R, a, f = 2.0, 0.1, 1.0
+    surface = MirrorSurface("SPHERICAL", R, 2 * a)
+    lo, hi = diffraction_box(surface, LAM)
+    ray_cast = cast_surface(surface, None, RayParams(ray_count=200_000, grid_resolution=24), box=(lo, hi))
+    grid, density = ray_cast.density.grid, ray_cast.density
+    rays = density.path_length * (np.pi * a * a / len(ray_cast.records)) / grid.cell**3
+    body = density.counts >= ray_cast.body.floor
+    nx, ny, nz = grid.shape
+    z = grid.lo[2] + (np.arange(nz) + 0.5) * grid.cell
+    corner = np.abs(np.stack([grid.lo[:2], grid.hi[:2]])).max(axis=0)
+    rho_max = float(np.hypot(*corner))
+    theta = (np.arange(720) + 0.5) * 2 * np.pi / 720
+    gaps, tops = [], []
+    for lam in (550e-9, 275e-9, 137.5e-9):
+        n = int(rho_max / (lam * 5 / 4)) + 1  # a quarter of λN apart: every ring resolved
+        rho = (np.arange(n) + 0.5) * rho_max / n
+        points = np.stack([np.repeat(rho, nz), np.zeros(n * nz), np.tile(z, n)], axis=1)
+        # To the incoming irradiance: the perfect focus is (πa²/(λf))² of it (paraxially, to (a/f)²).
+        light = intensity(surface, lam, points).reshape(n, nz) * (np.pi * a * a / (lam * f)) ** 2
+        # Each plane's light binned into the cells in polar coordinates (rings × 720 azimuths).
+        x, y = (rho[:, None] * np.cos(theta)).ravel(), (rho[:, None] * np.sin(theta)).ravel()
+        ix = np.floor((x - grid.lo[0]) / grid.cell).astype(int)
+        iy = np.floor((y - grid.lo[1]) / grid.cell).astype(int)
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        area = np.repeat(rho * (rho_max / n) * (2 * np.pi / 720), len(theta))
+        wave = np.empty(grid.shape)
+        for k in range(nz):
+            power = np.repeat(light[:, k], len(theta)) * area
+            cells = np.bincount((ix * ny + iy)[inside], weights=power[inside], minlength=nx * ny)
+            wave[:, :, k] = cells.reshape(nx, ny) / grid.cell**2
+        gaps.append(np.abs(wave - rays)[body].sum() / rays[body].sum())
+        tops.append(set(np.flatnonzero(wave.ravel() >= 0.3 * wave.max())))
+    assert gaps[0] > 1.4 * gaps[1] > 1.4**2 * gaps[2]
+    assert gaps[2] < 0.015
+    assert tops[2] == set(np.flatnonzero(rays.ravel() >= 0.3 * rays.max()))
 
 
 def test_mesh_mirror_rays_approach_the_exact_focus_as_the_mesh_refines():
