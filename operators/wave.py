@@ -33,6 +33,7 @@ from .rays import FOCAL_BODY_KEY, mirror_of, store_stats
 WAVE_BODY_KEY = "ffmg_wave_body_of"
 WAVE_STAT_KEYS = (
     "wavelength",
+    "wavelength_nm",
     "intensity_floor",
     "peak_intensity",
     "wave_cells",
@@ -157,7 +158,8 @@ class FFMG_OT_compute_intensity(bpy.types.Operator):
         try:
             obj = mirror_for(context.active_object)
             mirror, matrix, intersector = mirror_of(context, obj, params.mesh_tracer != "NUMPY")
-            result = wave_cast(mirror, params, wave, extra_sources(scene), intersector, matrix)
+            metres = float(scene.unit_settings.scale_length)
+            result = wave_cast(mirror, params, wave, extra_sources(scene), intersector, matrix, metres)
             slices = axis_slices(result, matrix)
             vdb = openvdb_module() if wave.wave_volume else None
             if wave.wave_volume and vdb is None:

@@ -7,13 +7,13 @@ import bpy
 
 from .common import RaysSubPanel, draw_operator, draw_pairs, draw_props, split_layout
 
-WAVE_SETTINGS = ("wavelength", "intensity_floor", "wave_grid", "wave_volume")
+WAVE_SETTINGS = ("wavelength_nm", "intensity_floor", "wave_grid", "wave_volume")
 
 
 def wave_rows(obj) -> list[tuple[str, str]]:
     """(name, value) rows of a wave focal body's results."""
     rows = [
-        ("Wavelength", f"{obj['ffmg_wavelength']:.4g}"),
+        ("Wavelength", f"{obj['ffmg_wavelength_nm']:.4g} nm"),
         ("Peak (Strehl)", f"{obj['ffmg_peak_intensity']:.4g}"),
         ("Cells", f"{int(obj.get('ffmg_wave_cells', 0)):,}"),
         ("Time", f"{obj.get('ffmg_wave_seconds', 0.0):.2f} s"),

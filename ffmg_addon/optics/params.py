@@ -133,15 +133,15 @@ WAVE_GRIDS = (
 
 @dataclass
 class WaveParams:
-    wavelength: float = param(
-        550e-9,
-        "Wavelength of the light, in scene units (with 1 unit = 1 m, 550 nm is green light)",
-        min=1e-12,
-        max=1.0,
-        soft_min=1e-8,
-        soft_max=1e-4,
-        unit="LENGTH",
-        precision=6,
+    wavelength_nm: float = param(
+        550.0,
+        "Wavelength of the light in nanometres (550 is green); the scene's Unit Scale (metres per unit) turns it "
+        "into scene units",
+        name="Wavelength (nm)",
+        min=1e-3,
+        max=1e9,
+        soft_min=100.0,
+        soft_max=20000.0,
     )
     intensity_floor: float = param(
         0.01,
@@ -164,3 +164,7 @@ class WaveParams:
         "Also write the intensity grid as an OpenVDB file beside the .blend and add it as a Volume object "
         "(when this Blender has OpenVDB's Python module)",
     )
+
+    def wavelength(self, metres_per_unit: float = 1.0) -> float:
+        """The wavelength in scene units, for a scene of ``metres_per_unit`` metres per unit."""
+        return self.wavelength_nm * 1e-9 / metres_per_unit

@@ -171,28 +171,38 @@ def wave_cast(
     extra_sources=(),
     intersector=None,
     matrix=None,
+    metres_per_unit: float = 1.0,
 ) -> WaveCast:
-    """Rays, their density grid and the diffraction intensity on it (see the module notes)."""
+    """Rays, their density grid and the diffraction intensity on it (see the module notes); the
+    wavelength is ``wave.wavelength_nm`` in a scene of ``metres_per_unit`` metres per unit."""
     from ..params import validate
 
     problems = validate(wave)
+    if not np.isfinite(metres_per_unit) or metres_per_unit <= 0:
+        problems.append(f"The scene's unit scale must be positive, got {metres_per_unit}")
     if problems:
         raise OpticsError("; ".join(problems))
+    lam = wave.wavelength(metres_per_unit)
     box, where = None, "rays"
     if wave.wave_grid == "FOCUS":
         if isinstance(mirror, MirrorSurface):
-            box, where = focus_box(mirror, matrix, wave.wavelength, params.grid_resolution), "focus"
+            box, where = focus_box(mirror, matrix, lam, params.grid_resolution), "focus"
         else:
             where = "rays (a mesh has no exact focus)"
     result = cast(mirror, params, extra_sources, box, intersector, matrix)
     grid = result.density.grid
-    stats = {"wavelength": float(wave.wavelength), "intensity_floor": float(wave.intensity_floor), "wave_grid": where}
+    stats = {
+        "wavelength": float(lam),
+        "wavelength_nm": float(wave.wavelength_nm),
+        "intensity_floor": float(wave.intensity_floor),
+        "wave_grid": where,
+    }
     t0 = time.perf_counter()
-    evaluate = _evaluator(mirror, matrix, wave.wavelength, params, result.records, grid.size, stats)
+    evaluate = _evaluator(mirror, matrix, lam, params, result.records, grid.size, stats)
     centres = grid.centers(np.arange(grid.size))
     if "lattice_resolved" in stats:
         # A lattice beam is sound only where it resolves the phase (else it shows ghost images).
-        step = ray_phase_step(result.records, wave.wavelength, centres)
+        step = ray_phase_step(result.records, lam, centres)
         stats["phase_step"] = step
         stats["lattice_resolved"] = bool(step <= np.pi / 2)
     values = evaluate(centres).reshape(grid.shape)
@@ -204,7 +214,7 @@ def wave_cast(
     stats.update(
         peak_intensity=peak,
         wave_cells=len(idx),
-        cell_over_airy=_cell_over_airy(mirror, matrix, wave.wavelength, grid.cell),
+        cell_over_airy=_cell_over_airy(mirror, matrix, lam, grid.cell),
     )
     return WaveCast(
         result,

@@ -161,7 +161,7 @@ def test_every_panel_draws_and_its_labels_fit_the_default_sidebar(clean_scene):
     states["mirror"] = mirror
     assert bpy.ops.ffmg.cast_rays() == {"FINISHED"}
     states["focal body"] = bpy.context.active_object
-    clean_scene.ffmg.wavelength = 2e-5  # long waves on this fast mirror: a quick integral
+    clean_scene.ffmg.wavelength_nm = 20_000  # long waves on this fast mirror: a quick integral
     assert bpy.ops.ffmg.compute_intensity() == {"FINISHED"}
     states["wave focal body"] = bpy.context.active_object
     bpy.context.view_layer.objects.active = states["focal body"]

@@ -39,7 +39,7 @@ def _positions(mesh):
 
 def test_wave_focal_body_of_a_paraboloid_peaks_at_its_focus(clean_scene):
     mirror = _paraboloid(clean_scene)
-    assert clean_scene.ffmg.wavelength == pytest.approx(LAM)
+    assert clean_scene.ffmg.wavelength_nm == pytest.approx(550.0)
     assert clean_scene.ffmg.wave_grid == "FOCUS"
     assert bpy.ops.ffmg.compute_intensity() == {"FINISHED"}
     body = bpy.context.active_object
@@ -130,11 +130,11 @@ def test_bad_input_is_refused_and_builds_nothing(clean_scene):
     bpy.data.objects.remove(bpy.context.active_object)
     # A wavelength as long as the mirror is wide: scalar diffraction from it is meaningless.
     _paraboloid(clean_scene, resolution=9)
-    clean_scene.ffmg.wavelength = 0.1
+    clean_scene.ffmg.wavelength_nm = 1e8  # 0.1 m
     with pytest.raises(RuntimeError, match="wavelengths across"):
         bpy.ops.ffmg.compute_intensity()
     # A deep, fast sphere on the whole ray grid: far too much work, refused before it starts.
-    clean_scene.ffmg.wavelength = LAM
+    clean_scene.ffmg.wavelength_nm = 550.0
     clean_scene.ffmg.wave_grid = "RAYS"
     clean_scene.ffmg.grid_resolution = 48
     assert bpy.ops.ffmg.add_mirror(shape="SPHERICAL", radius_of_curvature=2.0, aperture=1.0) == {"FINISHED"}
@@ -144,3 +144,19 @@ def test_bad_input_is_refused_and_builds_nothing(clean_scene):
     assert len(bpy.data.objects) == n
     assert not [o for o in bpy.data.objects if o not in before and "Wave" in o.name]
     assert not [i for i in bpy.data.images if "Intensity" in i.name]
+
+
+def test_the_wavelength_follows_the_scenes_unit_scale(clean_scene):
+    """Millimetre units (Unit Scale 0.001): a 2000 × 200 unit paraboloid is the f/5 paraboloid of
+    2 m and 0.2 m, so at 550 nm its focus is the same Airy pattern, 1.22 λN = 3.355 µm = 0.003355
+    units to the first zero: the focus box is sized by it and the peak is 1."""
+    clean_scene.unit_settings.scale_length = 0.001
+    clean_scene.ffmg.ray_count, clean_scene.ffmg.grid_resolution, clean_scene.ffmg.draw_ray_count = 4000, 33, 0
+    assert bpy.ops.ffmg.add_mirror(shape="PARABOLIC", radius_of_curvature=2000.0, aperture=200.0) == {"FINISHED"}
+    assert bpy.ops.ffmg.compute_intensity() == {"FINISHED"}
+    body = bpy.context.active_object
+    assert body["ffmg_wavelength"] == pytest.approx(550e-6, rel=1e-6)  # in units (mm; Unit Scale is a float32)
+    assert body["ffmg_peak_intensity"] == pytest.approx(1.0, abs=0.01)
+    p = _positions(body.data)
+    # The box is 12 Airy radii across: every cell of the body lies within 6 of the axis.
+    assert np.hypot(p[:, 0], p[:, 1]).max() < 6 * 1.22 * 550e-6 * 5
