@@ -78,6 +78,7 @@ PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1
 BYTES_PER_ELEMENT = 320
 REVOLUTION = ("SPHERICAL", "PARABOLIC", "CONIC")
 METHODS = ("AUTO", "RADIAL", "PUPIL")
+SECONDS_PER_EVALUATION = 1e-6  # of the ring integral, on the 2-core machine of bench/RESULTS.md
 MIN_APERTURE_WAVES = 20  # Kirchhoff's boundary values need an aperture many wavelengths across
 
 
@@ -95,6 +96,14 @@ def _check(wavelength, points, max_memory_mb):
     if not np.isfinite(max_memory_mb) or max_memory_mb <= 0:
         raise OpticsError(f"The memory limit must be positive, got {max_memory_mb}")
     return lam, p
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} minutes"
+    return f"{seconds / 3600:.0f} hours"
 
 
 def _budget(max_memory_mb: float) -> int:
@@ -423,8 +432,10 @@ def intensity(
         work = work_estimate(surface, lam, p, method)
         if work > max_work:
             raise OpticsError(
-                f"The diffraction integral would need {work:.2g} evaluations (more than {max_work:.2g}): "
-                "use fewer points, a box nearer the focus, or a longer wavelength"
+                f"The diffraction integral would need {work:.2g} evaluations, about "
+                f"{_duration(work * SECONDS_PER_EVALUATION)} (more than {max_work:.2g} are refused): a mirror with "
+                "many waves of aberration needs many; use fewer points (a lower grid resolution), a box nearer the "
+                "focus, or a longer wavelength"
             )
     budget = _budget(max_memory_mb)
     check_memory(budget * BYTES_PER_ELEMENT, "The diffraction integral's working arrays", max_memory_mb * 1.01)

@@ -6,7 +6,7 @@ ray counts), then computes the diffraction intensity (``wave``) at every cell ce
 * a mirror traced on its exact surface, lit only by the on-axis beam: ``wave.intensity`` on the
   surface itself (the radial integral, or the pupil lattice for the trough), in the mirror's frame;
 * anything else (a mesh, off-axis sources): ``wave.ray_intensity``, the traced rays summed with
-  their path lengths. The sum costs points × rays; past ``MAX_WORK`` a random beam is thinned to
+  their path lengths. The sum costs points × rays; past ``MAX_RAY_WORK`` a random beam is thinned to
   an even subset (still a random sample: its noise floor, about 1 / rays of the peak, is reported),
   and a lattice beam, which thinning would turn into a coarser lattice with ghost orders, is
   refused.
@@ -33,10 +33,10 @@ from .params import RayParams, WaveParams
 from .trace import exact_similarity, similarity_scale, transform_points
 from .wave import airy_radius, diffraction_box, intensity, radial_error, ray_intensity, ray_phase_step
 
-# Point × sample evaluations allowed, each about 1.2 µs for the ring integral (three Bessel functions
+# Point × sample evaluations allowed, each about 1 µs for the ring integral (three Bessel functions
 # and a complex exponential) and 70 ns for a ray's wavelet, measured on this project's 2-core machine:
-# about a minute of work either way.
-MAX_WORK = 5.0e7
+# a minute or two of work either way.
+MAX_WORK = 1.0e8
 MAX_RAY_WORK = 5.0e8
 MIN_RAYS = 1000  # fewer rays than this would leave a noise floor above 0.1% of the peak
 MAX_SLICE_SIDE = 1024  # pixels of an axis slice along each side
