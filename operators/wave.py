@@ -117,7 +117,7 @@ def _write_volume(vdb, path, values):
         raise OpticsError(f"Could not write the volume {path}: {err}") from err
 
 
-def _volume_object(context, name, path, grid):
+def _volume_object(context, name, path, grid, peak):
     vol = bpy.data.volumes.new(name)
     vol.filepath = path
     obj = link_new_object(context, name, vol)
@@ -136,6 +136,9 @@ def _volume_object(context, name, path, grid):
     socket = principled.inputs.get("Density Attribute")
     if socket is not None:
         socket.default_value = "intensity"
+    # Optical depth is density × length in world units, and a focus's cells are tiny: scale the
+    # density so light at the peak, seen through the whole grid, is 5 deep (visible, not a block).
+    principled.inputs["Density"].default_value = 5.0 / (max(grid.shape) * float(grid.cell) * peak)
     vol.materials.append(mat)
     return obj
 
@@ -199,8 +202,8 @@ class FFMG_OT_compute_intensity(bpy.types.Operator):
         for image in images:
             image["ffmg_wave_body"] = body.name
             body[f"ffmg_intensity_{image['ffmg_plane'].lower()}"] = image
-        if path is not None:
-            vol = _volume_object(context, f"{obj.name} Intensity", path, result.cast.density.grid)
+        if written is not None:
+            vol = _volume_object(context, f"{obj.name} Intensity", written, result.cast.density.grid, peak)
             vol[WAVE_BODY_KEY] = obj.name
             body["ffmg_volume_path"] = path
         make_active(context, body)

@@ -118,6 +118,11 @@ def test_volume_beside_the_saved_blend(clean_scene, extension, tmp_path):
     cell = body["ffmg_cell_size"]
     np.testing.assert_allclose(m[:3, 3], lo + 0.5 * cell, rtol=1e-6)
     np.testing.assert_allclose(np.diag(m)[:3], cell, rtol=1e-6)
+    shader = next(n for n in vol.data.materials[0].node_tree.nodes if n.type == "PRINCIPLED_VOLUME")
+    assert shader.inputs["Density Attribute"].default_value == "intensity"
+    # Density × the grid's longest side at the peak: an optical depth of 5.
+    depth = shader.inputs["Density"].default_value * max(body["ffmg_grid_shape"]) * cell * body["ffmg_peak_intensity"]
+    assert depth == pytest.approx(5.0, rel=1e-4)
 
 
 def test_bad_input_is_refused_and_builds_nothing(clean_scene):
