@@ -71,7 +71,6 @@ from scipy.special import j0, j1
 from .errors import OpticsError
 from .traversal import check_memory
 
-DEFAULT_WAVELENGTH = 550e-9  # metres: green light, where the eye is most sensitive
 GL_NODES = 8  # Gauss–Legendre nodes per panel of the radial integral
 PANELS_PER_WAVE = 1.0  # panels per 2π of phase: an 8-node rule then errs by ~1e-6 of a panel's sum
 # A chunk's point × node working arrays: ~30 float64 temporaries of the ring integral (the measured peak).
