@@ -1,7 +1,7 @@
 """The scene's settings, beneath both the panels that draw them and the operators that read them.
 
-``scene.ffmg``: every FFMG and ray parameter as a Blender property, generated from the core's
-parameter dataclasses (``FoilParams``, ``RayParams``), so names, defaults, limits and
+``scene.ffmg``: every FFMG, ray and wave parameter as a Blender property, generated from the core's
+parameter dataclasses (``FoilParams``, ``RayParams``, ``WaveParams``), so names, defaults, limits and
 descriptions are defined in one place; beside them ``start_object``, the mesh Run Foil starts
 from (``SCENE_ONLY``). ``scene.ffmg_sources``: the off-axis light sources.
 """
