@@ -5,11 +5,12 @@ ray counts), then computes the diffraction intensity (``wave``) at every cell ce
 
 * a mirror traced on its exact surface, lit only by the on-axis beam: ``wave.intensity`` on the
   surface itself (the radial integral, or the pupil lattice for the trough), in the mirror's frame;
-* anything else (a mesh, off-axis sources): ``wave.ray_intensity``, the traced rays summed with
-  their path lengths. The sum costs points × rays; past ``MAX_RAY_WORK`` a random beam is thinned to
-  an even subset (still a random sample: its noise floor, about 1 / rays of the peak, is reported),
-  and a lattice beam, which thinning would turn into a coarser lattice with ghost orders, is
-  refused.
+* anything else (a mesh, off-axis sources, a Sun lamp in place of the on-axis beam):
+  ``wave.ray_intensity``, the traced rays summed with their path lengths. A source of angular size
+  (a lamp's Angle) is refused: it is incoherent across its disc. The sum costs points × rays;
+  past ``MAX_RAY_WORK`` a random beam is thinned to an even subset (still a random sample: its
+  noise floor, about 1 / rays of the peak, is reported), and a lattice beam, which thinning would
+  turn into a coarser lattice with ghost orders, is refused.
 
 The wave focal body is the cells at or above ``intensity_floor`` × the grid's brightest cell, with
 each cell's intensity and its ray count side by side. Cells sample the intensity at their centres:
@@ -100,12 +101,13 @@ def _thinned(records, keep: int):
     )
 
 
-def _evaluator(mirror, matrix, wavelength, params: RayParams, records, n_points: int, stats: dict):
-    """A function world points → intensity, the method chosen as the module notes say."""
+def _evaluator(mirror, matrix, wavelength, params: RayParams, records, n_points: int, stats: dict, on_axis=True):
+    """A function world points → intensity, the method chosen as the module notes say (``on_axis``:
+    the default beam alone lights the mirror, no other source and no lamp in its place)."""
     m, scale = _local_frame(matrix)
     inv = np.linalg.inv(m)
     exact = isinstance(mirror, MirrorSurface)
-    if exact and np.all(records.source == 0):
+    if exact and on_axis:
         lam_local = wavelength / scale
         stats["wave_method"] = "surface (radial integral)" if mirror.shape != "CYLINDRICAL" else "surface (pupil)"
 
@@ -177,7 +179,13 @@ def wave_cast(
     wavelength is ``wave.wavelength_nm`` in a scene of ``metres_per_unit`` metres per unit."""
     from ..params import validate
 
+    sources = list(extra_sources)
     problems = validate(wave)
+    if any(getattr(s, "angular_diameter", 0.0) > 0 for s in sources):
+        problems.append(
+            "A source with an angular size (a Sun lamp's Angle) is incoherent across its disc, and the wave "
+            "optics sums each beam as one wave: set the lamp's Angle to 0"
+        )
     if not np.isfinite(metres_per_unit) or metres_per_unit <= 0:
         problems.append(f"The scene's unit scale must be positive, got {metres_per_unit}")
     if problems:
@@ -189,7 +197,7 @@ def wave_cast(
             box, where = focus_box(mirror, matrix, lam, params.grid_resolution), "focus"
         else:
             where = "rays (a mesh has no exact focus)"
-    result = cast(mirror, params, extra_sources, box, intersector, matrix)
+    result = cast(mirror, params, sources, box, intersector, matrix)
     grid = result.density.grid
     stats = {
         "wavelength": float(lam),
@@ -198,7 +206,7 @@ def wave_cast(
         "wave_grid": where,
     }
     t0 = time.perf_counter()
-    evaluate = _evaluator(mirror, matrix, lam, params, result.records, grid.size, stats)
+    evaluate = _evaluator(mirror, matrix, lam, params, result.records, grid.size, stats, on_axis=not sources)
     centres = grid.centers(np.arange(grid.size))
     if "lattice_resolved" in stats:
         # A lattice beam is sound only where it resolves the phase (else it shows ghost images).
