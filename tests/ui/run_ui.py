@@ -201,7 +201,7 @@ def find_button(events, region, command, step=10):
     for _ in range(15):  # from the top of the sidebar
         events.wheel("WHEELUPMOUSE")
     yield 0.5
-    for _page in range(4):
+    for _page in range(10):  # the sidebar runs to several pages once rays, alignment and wave results show
         for y in range(region.y + region.height - 12, region.y + 8, -step):
             wm.clipboard = ""
             events.move(x, y)
@@ -306,8 +306,10 @@ def steps():
     RESULTS["measured"]["focal_body_view_share"] = framed
     check("after Cast Rays the focal body fills the view (Frame Selected)", framed > 0.3, f"{framed:.2f} of its width")
 
-    # Run Foil in the window: modal, progress shown, Esc stops it and keeps the foil.
-    scene.ffmg.deformation_max_iterations = 200
+    # Run Foil in the window: modal, progress shown, Esc stops it and keeps the foil. The limit is
+    # far beyond what the foil does before Esc (200 iterations can take under 7 s in the window).
+    esc_limit = 2000
+    scene.ffmg.deformation_max_iterations = esc_limit
     aa = bpy.context.preferences.system.viewport_aa
     yield from click_button(events, sidebar, "bpy.ops.ffmg.run_foil(", "Run Foil")
     ok = yield from wait_until(lambda: "FFMG Foil (running)" in bpy.data.objects, 60)
@@ -330,7 +332,7 @@ def steps():
         k = foil["ffmg_iterations"]
         check(
             "the kept foil plays back: one frame per iteration done",
-            0 < k < 200 and len(foil.data.shape_keys.key_blocks) == k + 1,
+            0 < k < esc_limit and len(foil.data.shape_keys.key_blocks) == k + 1,
             k,
         )
     check("the viewport's anti-aliasing preference is back", bpy.context.preferences.system.viewport_aa == aa, aa)
