@@ -57,6 +57,16 @@ def _property(name, default, meta):
     raise TypeError(f"No Blender property for {name!r} of type {type(default).__name__}")
 
 
+def _object_pointer(**kwargs) -> PointerProperty:
+    """An Object PointerProperty; its ``poll`` (which objects the picker lists) only from Blender
+    4.3: the bpy 4.2 module crashes at interpreter exit with a registered pointer poll (measured:
+    ``import bpy, ffmg; ffmg.register()`` then exit, a segmentation fault). The operators check
+    the object's type themselves, so 4.2 only lists every object in the picker."""
+    if bpy.app.version < (4, 3, 0):
+        kwargs.pop("poll", None)
+    return PointerProperty(type=bpy.types.Object, **kwargs)
+
+
 def _is_sun(self, obj) -> bool:
     return obj.type == "LIGHT" and obj.data.type == "SUN"
 
@@ -66,8 +76,7 @@ def _annotations():
     for cls in PARAM_CLASSES:
         for f in dataclasses.fields(cls):
             out[f.name] = _property(f.name, f.default, dict(f.metadata))
-    out["source_object"] = PointerProperty(
-        type=bpy.types.Object,
+    out["source_object"] = _object_pointer(
         poll=_is_sun,
         name="Sun Lamp",
         description="A Sun lamp as the light: its beam (along the lamp's local −Z) is fixed in the world, so moving "
@@ -88,8 +97,7 @@ def _is_mesh(_settings, obj) -> bool:
 
 # Settings that are not the core's parameters: Blender data the operators read.
 SCENE_ONLY = {
-    "start_object": PointerProperty(
-        type=bpy.types.Object,
+    "start_object": _object_pointer(
         name="Start From",
         poll=_is_mesh,
         description="A closed mesh around the cloud (a sphere, a shrinkwrapped hull, an earlier foil) for Run "
@@ -145,8 +153,7 @@ class FFMG_PG_source(bpy.types.PropertyGroup):
         max=360.0,
         description="Direction of the tilt around the axis, counter-clockwise from the mirror's local +X (degrees)",
     )
-    lamp: PointerProperty(
-        type=bpy.types.Object,
+    lamp: _object_pointer(
         poll=_is_sun,
         name="Lamp",
         description="A Sun lamp whose direction and angle this beam takes (fixed in the world); empty: the field "
