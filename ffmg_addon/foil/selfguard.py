@@ -158,7 +158,7 @@ def _sphere_pairs(centre, radius, faces_sel, skin):
     return i[near], j[near]
 
 
-def crossing_pairs(y: np.ndarray, topo: Topology, faces_sel: np.ndarray, skin: float, spheres=None) -> np.ndarray:
+def crossing_pairs(y: np.ndarray, topo: Topology, faces_sel: np.ndarray, skin: float) -> np.ndarray:
     """Faces among ``faces_sel`` that meet (or come within skin of) a face they share no vertex
     with, at positions y: bounding spheres first (one centroid tree), then a separating-plane
     test, then the exact triangle–triangle test for what is left."""
@@ -166,7 +166,7 @@ def crossing_pairs(y: np.ndarray, topo: Topology, faces_sel: np.ndarray, skin: f
     if len(faces_sel) == 0:
         return faces_sel
     f = topo.faces
-    tri, centre, radius = _face_spheres(y, f) if spheres is None else spheres
+    tri, centre, radius = _face_spheres(y, f)
     i, j = _sphere_pairs(centre, radius, faces_sel, skin)
     if len(i) == 0:
         return np.zeros(0, dtype=np.int64)

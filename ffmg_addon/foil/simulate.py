@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry.curvature import corner_angles
 from ..geometry.topology import Topology
 from ..params import validate
 from . import collision, edited, forces, implicit, mesh, selfguard, star
@@ -308,16 +309,6 @@ class _Work:
         return mob
 
 
-def _smallest_angle(a, b, c, cross) -> float:
-    """The smallest corner angle over the faces (a, b, c), in degrees (0 for a degenerate face)."""
-    twice_area = np.sqrt(np.einsum("ij,ij->i", cross, cross))
-    best = np.inf
-    for p, q, r in ((a, b, c), (b, c, a), (c, a, b)):  # the angle at p, from atan2(|u×v|, u·v)
-        dot = np.einsum("ij,ij->i", q - p, r - p)
-        best = min(best, float(np.arctan2(twice_area, dot).min()) if len(dot) else np.inf)
-    return float(np.degrees(best)) if np.isfinite(best) else 0.0
-
-
 def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra: dict) -> dict:
     f = state.faces
     a, b, c = (np.take(y, f[:, k], axis=0) for k in range(3))  # rows by take: 3-4× faster than y[i]
@@ -336,7 +327,7 @@ def _stats(state: FoilState, work: _Work, y: np.ndarray, max_disp: float, extra:
     s = {
         "volume": vol,
         "area": area,
-        "min_angle": _smallest_angle(a, b, c, cr),
+        "min_angle": float(np.degrees(corner_angles(y, f).min())) if len(f) else 0.0,
         "max_point_distance": float(far.max()) if len(far) else 0.0,
         "mean_nn_distance": float(nn.mean()),
         "max_displacement": float(max_disp),

@@ -242,28 +242,22 @@ def _apply(state, work, change):
     state.guess = None
 
 
+# Each remeshing pass as (operation, rounds at most): a round changes an independent set of
+# edges, so a few rounds reach the edges a first round had to leave.
 def _remesh(state, work, target: float):
     """Split, collapse, flip and zip toward edges of length ``target``, each change checked."""
-    for _ in range(4):
-        ch = remesh.split_long(state.vertices, work.topo, target)
-        if ch is None:
-            break
-        _apply(state, work, ch)
-    for _ in range(2):
-        ch = remesh.collapse_short(state.vertices, work.topo, target, work)
-        if ch is None:
-            break
-        _apply(state, work, ch)
-    for _ in range(2):
-        ch = remesh.flip_edges(state.vertices, work.topo, work)
-        if ch is None:
-            break
-        _apply(state, work, ch)
-    for _ in range(3):
-        ch = remesh.zip_folds(state.vertices, work.topo, target, work)
-        if ch is None:
-            break
-        _apply(state, work, ch)
+    passes = (
+        (lambda: remesh.split_long(state.vertices, work.topo, target), 4),
+        (lambda: remesh.collapse_short(state.vertices, work.topo, target, work), 2),
+        (lambda: remesh.flip_edges(state.vertices, work.topo, work), 2),
+        (lambda: remesh.zip_folds(state.vertices, work.topo, target, work), 3),
+    )
+    for propose, rounds in passes:
+        for _ in range(rounds):
+            change = propose()
+            if change is None:
+                break
+            _apply(state, work, change)
 
 
 def _cap(d, cap):

@@ -23,26 +23,13 @@ from ffmg_addon.geometry import (
 )
 from ffmg_addon.geometry.topology import Topology
 
-
-def _sphere(n=400, seed=0):
-    rng = np.random.default_rng(seed)
-    p = rng.normal(size=(n, 3))
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    h = ConvexHull(p)
-    f = h.simplices.copy()
-    c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    flip = np.einsum("ij,ij->i", c, p[f[:, 0]]) < 0
-    f[flip] = f[flip][:, ::-1]
-    return p, f
-
-
 # --------------------------------------------------------------------------- membrane
 
 
-def test_pressure_and_tension_forces_are_the_volume_and_area_gradients():
+def test_pressure_and_tension_forces_are_the_volume_and_area_gradients(sphere_mesh):
     """force = p·∂V − γ·(∂A · n̂) n̂, checked against central differences of the geometry
     package's volume and area."""
-    x, f = _sphere(80, seed=3)
+    x, f = sphere_mesh(80, seed=3)
     x = x * np.array([1.0, 0.8, 0.6])  # an ellipsoid: no symmetry to hide a sign
     p, gamma = 0.7, 0.3
     frame = FaceFrame(x, f)

@@ -4,23 +4,10 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from ffmg_addon.foil import selfguard
 from ffmg_addon.geometry import adjacent_intersections
 from ffmg_addon.geometry.topology import Topology
-
-
-def _sphere(n=400, seed=0):
-    rng = np.random.default_rng(seed)
-    p = rng.normal(size=(n, 3))
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    h = ConvexHull(p)
-    f = h.simplices.copy()
-    c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    flip = np.einsum("ij,ij->i", c, p[f[:, 0]]) < 0
-    f[flip] = f[flip][:, ::-1]
-    return p, f
 
 
 def _torus(n=24, m=12, R=1.0, r=0.35):
@@ -35,8 +22,8 @@ def _torus(n=24, m=12, R=1.0, r=0.35):
     return x.reshape(-1, 3), f
 
 
-def test_topology_of_a_sphere_and_a_torus():
-    for (x, f), genus in ((_sphere(), 0), (_torus(), 1)):
+def test_topology_of_a_sphere_and_a_torus(sphere_mesh):
+    for (x, f), genus in ((sphere_mesh(), 0), (_torus(), 1)):
         t = Topology(f, len(x))
         assert t.manifold
         assert t.n_edges * 2 == 3 * t.n_faces
@@ -50,8 +37,8 @@ def test_topology_of_a_sphere_and_a_torus():
         assert (t.find_edges(t.edges[:, 1], t.edges[:, 0]) == np.arange(t.n_edges)).all()
 
 
-def test_ring_pairs_are_every_pair_of_faces_sharing_a_vertex():
-    x, f = _sphere(60)
+def test_ring_pairs_are_every_pair_of_faces_sharing_a_vertex(sphere_mesh):
+    x, f = sphere_mesh(60)
     t = Topology(f, len(x))
     v, fi, fj = t.ring_pairs(np.arange(len(x)))
     got = {(min(a, b), max(a, b)) for a, b in zip(fi.tolist(), fj.tolist())}
@@ -61,11 +48,11 @@ def test_ring_pairs_are_every_pair_of_faces_sharing_a_vertex():
     assert got == set(zip(i.tolist(), j.tolist()))
 
 
-def test_the_star_test_finds_exactly_the_vertices_whose_faces_fold():
+def test_the_star_test_finds_exactly_the_vertices_whose_faces_fold(sphere_mesh):
     """A vertex dragged sideways past its ring folds its faces onto their neighbours: the star
     test must flag a star containing each folded pair the exact test finds, and nothing on
     the clean sphere."""
-    x, f = _sphere(300, seed=5)
+    x, f = sphere_mesh(300, seed=5)
     t = Topology(f, len(x))
     everyone = np.arange(len(x))
 
