@@ -12,8 +12,8 @@ around what moved:
   onto each other, so a fold sharper than ``FOLD_LIMIT`` counts as one
   (``adjacent_pairs_cross``).
 * **Faces sharing no vertex** (``crossing_pairs``): bounding spheres through one tree of face
-  centres, then separating planes, then the exact triangle–triangle test and distance, so two
-  faces closer than the skin count as meeting.
+  centres, then separating axes (boxes, face normals, in-plane edge normals), then the exact
+  triangle–triangle test and distance, so two faces closer than the skin count as meeting.
 
 Neither test assumes anything about the foil's shape (no centre it must be star-shaped from).
 A step is short (at most m_tol a vertex), and a vertex whose faces fail is held back.
@@ -121,47 +121,83 @@ def _face_spheres(y: np.ndarray, faces: np.ndarray):
 
 
 def _sphere_pairs(centre, radius, faces_sel, skin):
-    """Pairs (i in faces_sel, j any face) whose bounding spheres come within skin. Faces are
-    split at a typical radius r0 so that one large face cannot widen every query: small faces
-    are paired through one distance query at 2·r0, the few large ones through their own."""
+    """Pairs (i, j), i in faces_sel, whose bounding spheres come within skin; a pair of two
+    selected faces comes once. Faces are split at a typical radius r0 so that one large face
+    cannot widen every query: small faces are paired through one distance query at 2·r0 (over
+    all pairs when most faces are selected, from the selected ones otherwise), the few large
+    ones through their own reach."""
     r0 = float(np.quantile(radius, 0.99)) if len(radius) > 100 else float(radius.max())
     big = radius > r0
     sel = np.zeros(len(radius), dtype=bool)
     sel[faces_sel] = True
-    everyone = cKDTree(centre)
-    pi, pj = [], []
-    small_sel = np.flatnonzero(sel & ~big)
-    if len(small_sel):
-        m = cKDTree(centre[small_sel]).sparse_distance_matrix(everyone, 2.0 * r0 + skin, output_type="ndarray")
-        pi.append(small_sel[m["i"]])
-        pj.append(m["j"].astype(np.int64))
-    large = np.flatnonzero(big)
-    if len(large):
-        # a large face against the small ones (each at its own reach), and against the few
-        # other large ones directly
-        small = np.flatnonzero(~big)
-        hits = cKDTree(centre[small]).query_ball_point(centre[large], radius[large] + r0 + skin) if len(small) else []
-        counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
-        a = np.repeat(large, counts) if len(hits) else np.zeros(0, dtype=np.int64)
-        b = small[np.concatenate(hits).astype(np.int64)] if counts.sum() else np.zeros(0, dtype=np.int64)
-        ga, gb = np.meshgrid(large, large, indexing="ij")
-        a, b = np.concatenate([a, ga.ravel()]), np.concatenate([b, gb.ravel()])
-        # oriented (selected, other); a small selected face meets a large one here only
-        keep_a, keep_b = sel[a], sel[b] & ~big[b]
-        pi += [a[keep_a], b[keep_b]]
-        pj += [b[keep_a], a[keep_b]]
-    if not pi:
+    small, large = np.flatnonzero(~big), np.flatnonzero(big)
+    reach = 2.0 * r0 + skin
+    pa, pb = [], []
+    if len(small):
+        tree = cKDTree(centre[small])
+        small_sel = np.flatnonzero(sel[small])
+        if 3 * len(small_sel) > len(small):
+            pq = tree.query_pairs(reach, output_type="ndarray")
+            pa.append(small[pq[:, 0]])
+            pb.append(small[pq[:, 1]])
+        elif len(small_sel):
+            m = cKDTree(centre[small[small_sel]]).sparse_distance_matrix(tree, reach, output_type="ndarray")
+            pa.append(small[small_sel[m["i"]]])
+            pb.append(small[m["j"]])
+        if len(large):
+            hits = tree.query_ball_point(centre[large], radius[large] + r0 + skin, return_sorted=False)
+            counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+            if counts.sum():
+                pa.append(np.repeat(large, counts))
+                pb.append(small[np.concatenate(hits).astype(np.int64)])
+    if len(large) > 1:
+        ga, gb = np.triu_indices(len(large), 1)
+        pa.append(large[ga])
+        pb.append(large[gb])
+    if not pa:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    i, j = np.concatenate(pi), np.concatenate(pj)
+    a, b = np.concatenate(pa), np.concatenate(pb)
+    # the selected face first; pairs touching no selected face dropped
+    swap = ~sel[a]
+    i, j = np.where(swap, b, a), np.where(swap, a, b)
+    keep = sel[i] & (i != j)
+    i, j = i[keep], j[keep]
     d = np.linalg.norm(centre[i] - centre[j], axis=1)
-    near = (d <= radius[i] + radius[j] + skin) & (i != j)
+    near = d <= radius[i] + radius[j] + skin
     return i[near], j[near]
+
+
+def _gaps(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Gap between the projections of triangles a and b (P×3×3) on axes (P×3, any length), in
+    units of the axis's length: positive means the axis separates them by that much."""
+    pa = np.einsum("pkj,pj->pk", a, axis)
+    pb = np.einsum("pkj,pj->pk", b, axis)
+    norm = np.maximum(np.sqrt(np.einsum("pj,pj->p", axis, axis)), 1e-300)
+    return np.maximum(pb.min(1) - pa.max(1), pa.min(1) - pb.max(1)) / norm
+
+
+def _unseparated(tri: np.ndarray, i: np.ndarray, j: np.ndarray, skin: float):
+    """The pairs (i, j) of triangles no cheap separating axis keeps more than skin apart (the
+    projection on a line never lengthens a distance, so a gap there is a proof): the
+    coordinate axes (boxes), the two face normals, then the six in-plane edge normals, which
+    separate the near-coplanar neighbours a smooth foil is full of."""
+    a, b = tri[i], tri[j]
+    lo_a, hi_a, lo_b, hi_b = a.min(1), a.max(1), b.min(1), b.max(1)
+    apart = ((lo_a > hi_b + skin) | (lo_b > hi_a + skin)).any(1)
+    a, b, i, j = a[~apart], b[~apart], i[~apart], j[~apart]
+    na = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
+    nb = np.cross(b[:, 1] - b[:, 0], b[:, 2] - b[:, 0])
+    apart = (_gaps(a, b, na) > skin) | (_gaps(a, b, nb) > skin)
+    for t, n in ((a, na), (b, nb)):
+        for k in range(3):
+            apart |= _gaps(a, b, np.cross(n, t[:, (k + 1) % 3] - t[:, k])) > skin
+    return i[~apart], j[~apart]
 
 
 def crossing_pairs(y: np.ndarray, topo: Topology, faces_sel: np.ndarray, skin: float) -> np.ndarray:
     """Faces among ``faces_sel`` that meet (or come within skin of) a face they share no vertex
-    with, at positions y: bounding spheres first (one centroid tree), then a separating-plane
-    test, then the exact triangle–triangle test for what is left."""
+    with, at positions y: bounding spheres first (one centroid tree), then separating axes, then
+    the exact triangle–triangle test for what is left."""
     faces_sel = np.asarray(faces_sel, dtype=np.int64)
     if len(faces_sel) == 0:
         return faces_sel
@@ -174,16 +210,7 @@ def crossing_pairs(y: np.ndarray, topo: Topology, faces_sel: np.ndarray, skin: f
     i, j = i[~share], j[~share]
     if len(i) == 0:
         return np.zeros(0, dtype=np.int64)
-    # separating planes: all corners of one strictly on one side of the other's plane (by skin)
-    a, b = tri[i], tri[j]
-    na = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
-    nb = np.cross(b[:, 1] - b[:, 0], b[:, 2] - b[:, 0])
-    la = np.sqrt(np.einsum("ij,ij->i", na, na))
-    lb = np.sqrt(np.einsum("ij,ij->i", nb, nb))
-    sb = np.einsum("pj,pkj->pk", na, b - a[:, :1]) / np.maximum(la, 1e-300)[:, None]
-    sa = np.einsum("pj,pkj->pk", nb, a - b[:, :1]) / np.maximum(lb, 1e-300)[:, None]
-    sep = (sb > skin).all(1) | (sb < -skin).all(1) | (sa > skin).all(1) | (sa < -skin).all(1)
-    i, j = i[~sep], j[~sep]
+    i, j = _unseparated(tri, i, j, skin)
     if len(i) == 0:
         return np.zeros(0, dtype=np.int64)
     gap = np.zeros(len(i))
