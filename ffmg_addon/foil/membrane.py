@@ -8,7 +8,8 @@ net pressure, negative to contract, γ the surface tension). Its force on vertex
 the pressure along the vertex's area-weighted normal and the area gradient. Only the area
 gradient's component along the vertex normal is kept: its tangential part carries no shape
 (a smooth surface's area gradient is normal) and on a mesh it only drags vertices together;
-the mesh's shape is kept instead by tangential relaxation toward the 1-ring's centroid.
+the mesh's shape is kept instead by tangential relaxation toward the 1-ring's centroid. At a
+crease, where the vertex normal stands for none of its faces, the whole gradient is kept.
 
 At rest, p = 2γH (Young–Laplace): where the foil spans a gap between the points it touches it
 curves inward with radius R = 2γ/|p|, and it enters an opening only if the opening is wider
@@ -23,6 +24,9 @@ amplified at the paper's Δt, and Δx = 0 exactly where the forces balance.
 from __future__ import annotations
 
 import numpy as np
+
+# A vertex is at a crease when one of its faces turns farther than this from its normal (cosine).
+CREASE_COS = 0.5
 
 
 def _rows(x: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -97,7 +101,16 @@ def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, 
     )
     ga = scatter_corners(faces, grad_area, n)
     ga_normal = np.einsum("ij,ij->i", ga, normal)
-    force = (pressure / 6.0) * cross_sum - tension * ga_normal[:, None] * normal
+    tension_force = ga_normal[:, None] * normal
+    # At a crease (the rim of a hole the foil opened, a sharp wrap) the vertex normal stands for
+    # none of its faces, and the part of the area gradient it drops is what pulls the rim open:
+    # there the whole gradient is kept.
+    facing = np.einsum("fkj,fj->fk", normal[faces], u)
+    spread = np.full(n, 1.0)
+    np.minimum.at(spread, faces.ravel(), facing.ravel())
+    crease = spread < CREASE_COS
+    tension_force[crease] = ga[crease]
+    force = (pressure / 6.0) * cross_sum - tension * tension_force
     varea = vertex_areas(faces, frame.area, n)
     return force, varea, normal
 

@@ -33,7 +33,7 @@ STAR_MIN_COS = 1e-3
 # ... and its projected angles at v add up to within this of 2π (a double cover is 4π).
 STAR_TURN_SLACK = 0.5
 # An edge whose two faces' normals are closer to opposite than this counts as folded onto itself.
-FOLD_LIMIT = -0.995
+FOLD_LIMIT = -0.99996
 
 
 def adjacent_pairs_cross(x: np.ndarray, faces: np.ndarray, fi: np.ndarray, fj: np.ndarray) -> np.ndarray:

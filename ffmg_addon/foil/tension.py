@@ -244,8 +244,9 @@ def _apply(state, work, change):
 
 # Each remeshing pass as (operation, rounds at most): a round changes an independent set of
 # edges, so a few rounds reach the edges a first round had to leave.
-def _remesh(state, work, target: float):
-    """Split, collapse, flip and zip toward edges of length ``target``, each change checked."""
+def _remesh(state, work, target: float, radius: float):
+    """Split, collapse, flip and zip toward edges of length ``target``, and open holes where
+    sheets meet across open space wider than ``radius``; each change checked."""
     passes = (
         (lambda: remesh.split_long(state.vertices, work.topo, target), 4),
         (lambda: remesh.collapse_short(state.vertices, work.topo, target, work), 2),
@@ -258,6 +259,9 @@ def _remesh(state, work, target: float):
             if change is None:
                 break
             _apply(state, work, change)
+    cut = remesh.open_holes(state.vertices, work.topo, target, radius, work.tree, work)
+    if cut is not None:
+        _apply(state, work, cut)
 
 
 def _cap(d, cap):
@@ -346,7 +350,7 @@ def iterate(state, work, params):
     max_disp = float(s.max()) if nv else 0.0
     state.iteration = k
     if params.remesh_every > 0 and k % params.remesh_every == 0:
-        _remesh(state, work, params.edge_length * DIAGONAL)
+        _remesh(state, work, params.edge_length * DIAGONAL, params.curvature_radius * DIAGONAL)
     if state.ramp >= 1.0 and max_disp < params.tolerance * DIAGONAL:
         state.converged = True
     return _stats(state, work, max_disp)
@@ -368,6 +372,7 @@ def _stats(state, work, max_disp):
         "min_angle": float(np.degrees(frame.min_angles().min())),
         "n_vertices": len(x),
         "n_faces": len(f),
+        "genus": work.topo.genus(),
         "ramp": state.ramp,
     }
 

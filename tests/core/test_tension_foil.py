@@ -103,6 +103,12 @@ def test_the_meshed_hull_is_the_hull_with_even_edges(seed):
 # --------------------------------------------------------------------------- the foil
 
 
+def _genus(f):
+    """Genus of a closed connected surface from its Euler characteristic V − E + F."""
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    return (2 - (len(np.unique(f)) - len(edges) + len(f))) // 2
+
+
 def _promises(points, v, f):
     assert is_closed_manifold(f) and is_consistently_oriented(f), "not a closed oriented 2-manifold"
     assert len(crossing_face_pairs(v, f)) == 0, "the foil meets itself"
@@ -121,6 +127,7 @@ def test_the_tension_foil_keeps_its_promises_at_every_iteration(cloud, bench_clo
 
     def check(k, v, f, stats):
         _promises(points, v, f)
+        assert _genus(f) == 0, "the foil opened a hole in a cloud with none"
         seen.append(k)
 
     res = tension.wrap(points, tension.TensionParams(**COARSE), on_iteration=check)
@@ -144,6 +151,26 @@ def test_the_tension_foil_lines_a_star_as_tightly_as_the_solid(bench_clouds):
     assert 0.4 * solid_volume < v < 1.2 * solid_volume
     assert a < 1.2 * solid_area
     assert res.history["area"][-1] < 0.5 * res.history["area"][0]
+    _promises(points, res.vertices, res.faces)
+
+
+def test_the_tension_foil_opens_the_hole_of_a_torus(bench_clouds):
+    """A torus (major radius 1, minor 0.3): the hole through its middle (radius 0.7) is open
+    space far wider than the film's reach, so the foil, which starts as the hull spanning it,
+    must open there (alpha wrapping gives genus 1): its top and bottom sheets meet in the
+    hole, burst, and the hole widens. The torus's centre ends outside, and every promise holds
+    at every iteration, before, at and after the change of topology."""
+    points = bench_clouds.torus(1500, 1)
+    genus = []
+
+    def check(k, v, f, stats):
+        genus.append(_genus(f))
+        if k % 5 == 0 or genus[-1] != genus[max(k - 1, 0)]:
+            _promises(points, v, f)
+
+    res = tension.wrap(points, tension.TensionParams(edge_length=1 / 40, max_iterations=40), on_iteration=check)
+    assert genus[0] == 0 and genus[-1] == 1
+    assert not enclosed(res.vertices, res.faces, np.zeros((1, 3)))[0], "the torus's hole is still spanned"
     _promises(points, res.vertices, res.faces)
 
 
