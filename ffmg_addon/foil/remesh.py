@@ -48,6 +48,9 @@ ZIP_COS = -0.7
 # Rounds of dropping refused zips and trying the rest: the rim of an opening hole is ragged, and
 # one refused zip takes its neighbours with it.
 ZIP_ATTEMPTS = 6
+# A cut of the sheets' contact is made only if its tube or seam has less than this share of the
+# area it removes (a cut that only re-triangulates a strip is no cut).
+CUT_SHRINK = 0.7
 
 
 @dataclass
@@ -351,19 +354,30 @@ def zip_folds(x, topo: Topology, target: float, guard) -> Change | None:
     return None
 
 
-def _boundary_loops(faces: np.ndarray, removed: np.ndarray) -> list | None:
-    """The loops bounding the removed faces, each in its removed faces' edge direction, or None
-    if the boundary is not a set of simple loops (a vertex on it twice)."""
-    f = faces[removed]
-    tail = f.ravel()
-    head = np.roll(f, -1, axis=1).ravel()
-    # an edge is on the boundary when its twin (head → tail) is not among the removed faces'
+def _boundary_loops(faces: np.ndarray, removed: np.ndarray) -> tuple:
+    """The loops bounding the removed faces, each in its removed faces' edge direction, and the
+    removed faces they bound. Where the boundary touches itself (a vertex on it twice) the
+    removed faces at that vertex are kept instead, a few times over; (None, removed) if it
+    still does."""
     n = int(faces.max()) + 1
-    own = tail * n + head
-    on_boundary = ~np.isin(head * n + tail, own)
-    tail, head = tail[on_boundary], head[on_boundary]
-    if len(np.unique(tail)) != len(tail):
-        return None
+    removed = removed.copy()
+    for _round in range(4):
+        f = faces[removed]
+        tail = f.ravel()
+        head = np.roll(f, -1, axis=1).ravel()
+        # an edge is on the boundary when its twin (head → tail) is not among the removed faces'
+        on_boundary = ~np.isin(head * n + tail, tail * n + head)
+        tail, head = tail[on_boundary], head[on_boundary]
+        values, counts = np.unique(tail, return_counts=True)
+        if (counts == 1).all():
+            break
+        pinched = np.zeros(n, dtype=bool)
+        pinched[values[counts > 1]] = True
+        removed &= ~pinched[faces].any(axis=1)
+    else:
+        return None, removed
+    if not removed.any():
+        return None, removed
     following = dict(zip(tail.tolist(), head.tolist(), strict=True))
     loops = []
     while following:
@@ -375,9 +389,9 @@ def _boundary_loops(faces: np.ndarray, removed: np.ndarray) -> list | None:
             if v == start:
                 break
             if v not in following:
-                return None
+                return None, removed
         loops.append(np.array(loop, dtype=np.int64))
-    return loops
+    return loops, removed
 
 
 def _strip(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -426,6 +440,11 @@ def _seam(loop: np.ndarray, x: np.ndarray) -> np.ndarray:
     # the last triangles meet at q from both halves: drop a face that repeats a vertex
     ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     return faces[ok]
+
+
+def _area(x: np.ndarray, faces: np.ndarray) -> float:
+    c = np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
+    return 0.5 * float(np.sqrt(np.einsum("ij,ij->i", c, c)).sum())
 
 
 def _contacts(x, topo: Topology, target: float, radius: float, cloud_tree):
@@ -480,16 +499,17 @@ def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guar
     # a cut: the patch pair (piece of i, piece of j), one piece twice when a rim joins them
     cuts, weight = np.unique(np.column_stack([piece[i], piece[j]]), axis=0, return_counts=True)
     f = topo.faces
-    for k in np.argsort(-weight)[:4]:
+    for k in np.argsort(-weight)[:8]:
         inside = member & np.isin(piece, cuts[k])
-        removed = inside[f].all(axis=1)
-        loops = _boundary_loops(f, removed) if removed.any() else None
+        loops, removed = _boundary_loops(f, inside[f].all(axis=1))
         if loops is None or len(loops) not in (1, 2) or min(len(loop) for loop in loops) < 3:
             continue
         keep_v = np.ones(nv, dtype=bool)
         keep_v[np.unique(f[removed].ravel())] = False
         keep_v[np.concatenate(loops)] = True
         tube = _strip(loops[0], loops[1], x) if len(loops) == 2 else _seam(loops[0], x)
+        if _area(x, tube) > CUT_SHRINK * _area(x, f[removed]):
+            continue  # no real cut: the new faces would only re-triangulate a strip
         # the slab cut out (bounded by the removed faces and the tube turned inward) holds no point
         shell = np.concatenate([f[removed], tube[:, ::-1]])
         corners = x[np.unique(shell.ravel())]
