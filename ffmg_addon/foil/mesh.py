@@ -13,6 +13,7 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from ..geometry.closest import point_triangle_distance
 from ..geometry.intersect import adjacent_intersections, intersecting_pairs_between
+from ..geometry.topology import edge_index
 
 
 class FoilError(ValueError):
@@ -168,14 +169,9 @@ def _tent_all(x: np.ndarray, faces: np.ndarray, centre: np.ndarray, rounds: int 
 
 def edge_topology(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges (E, 2) with i < j, and face_edge (F, 3): edge k of face f joins
-    corners k and k+1."""
-    fe = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    lo = np.minimum(fe[:, 0], fe[:, 1])
-    hi = np.maximum(fe[:, 0], fe[:, 1])
-    key = lo * np.int64(n_vertices) + hi
-    uniq, inv = np.unique(key, return_inverse=True)
-    edges = np.stack([uniq // n_vertices, uniq % n_vertices], axis=1)
-    return edges, inv.reshape(-1, 3)
+    corners k and k+1 (``geometry.topology.edge_index``)."""
+    edges, face_edge, _counts = edge_index(faces, n_vertices)
+    return edges, face_edge
 
 
 def vertex_face_csr(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .topology import edge_index
+
 
 def _faces(faces) -> np.ndarray:
     f = np.asarray(faces, dtype=np.int64)
@@ -28,13 +30,7 @@ def _edge_keys(pairs: np.ndarray, n: int) -> np.ndarray:
 
 def edge_face_counts(faces) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges (E×2, low index first, sorted) and how many faces use each (E,)."""
-    f = _faces(faces)
-    if len(f) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    he = np.sort(half_edges(f), axis=1)
-    n = int(f.max()) + 1
-    keys, counts = np.unique(_edge_keys(he, n), return_counts=True)
-    edges = np.stack([keys // n, keys % n], axis=1)
+    edges, _face_edge, counts = edge_index(faces)
     return edges, counts
 
 
@@ -45,12 +41,8 @@ def edges_of(faces) -> np.ndarray:
 
 def face_edge_indices(faces) -> tuple[np.ndarray, np.ndarray]:
     """``(edges, fe)``: unique edges (E×2) and, per face, the index of its edges (F×3, in half-edge order)."""
-    f = _faces(faces)
-    he = np.sort(half_edges(f), axis=1)
-    n = int(f.max()) + 1 if len(f) else 1
-    keys, inverse = np.unique(_edge_keys(he, n), return_inverse=True)
-    edges = np.stack([keys // n, keys % n], axis=1)
-    return edges, inverse.reshape(-1, 3)
+    edges, face_edge, _counts = edge_index(faces)
+    return edges, face_edge
 
 
 def boundary_edges(faces) -> np.ndarray:

@@ -37,6 +37,20 @@ def _csr(keys: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     return ptr, values[order]
 
 
+def edge_index(faces: np.ndarray, n_vertices: int | None = None):
+    """(edges E×2 low first and sorted, face_edge F×3: edge k of face f joins corners k and k+1,
+    edge_face_count E): the undirected edges of a face array, in one sort of its half-edges.
+    Every module that needs edges asks this (or a ``Topology``, which is built on it)."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    nv = int(f.max()) + 1 if n_vertices is None and len(f) else int(n_vertices or 0)
+    tail = f.ravel()
+    head = np.roll(f, -1, axis=1).ravel()
+    n = np.int64(max(nv, 1))
+    key = np.minimum(tail, head) * n + np.maximum(tail, head)
+    uniq, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return np.stack([uniq // n, uniq % n], axis=1), inverse.reshape(len(f), 3), counts
+
+
 class Topology:
     """Edges, incidences and rings of one face array (see the module notes)."""
 
@@ -48,13 +62,9 @@ class Topology:
         nf = len(f)
         tail = f.ravel()
         head = np.roll(f, -1, axis=1).ravel()
-        lo, hi = np.minimum(tail, head), np.maximum(tail, head)
-        key = lo * np.int64(max(nv, 1)) + hi
-        uniq, inverse = np.unique(key, return_inverse=True)
-        self.edges = np.stack([uniq // max(nv, 1), uniq % max(nv, 1)], axis=1)
-        self.face_edge = inverse.reshape(nf, 3)
-        ne = len(uniq)
-        counts = np.bincount(inverse, minlength=ne)
+        self.edges, self.face_edge, counts = edge_index(f, nv)
+        inverse = self.face_edge.ravel()
+        ne = len(self.edges)
         forward = tail < head
         slot = np.where(forward, 0, 1)
         # how many half-edges each (edge, direction) has: 1 and 1 on a closed oriented manifold
