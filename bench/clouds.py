@@ -117,6 +117,34 @@ def torus(n: int = 4000, seed: int = 0, major: float = 1.0, minor: float = 0.3) 
     return _rejection(rng, n, inside, [-e, -e, -minor], [e, e, minor])
 
 
+def mug(n: int = 4000, seed: int = 0, radius: float = 0.6, height: float = 1.5, wall: float = 0.08) -> np.ndarray:
+    """The cup with a handle: half a ring (centre radius 0.45, tube radius 0.08) on its side, in
+    the xz-plane at mid-height. The handle's hole (radius 0.37) is open space a wrap should
+    open (genus 1), the cup's cavity one it should line."""
+    rng = np.random.default_rng(seed)
+    ring, tube, z0 = 0.45, 0.08, 0.5 * height
+
+    def in_cup(p):
+        r = np.hypot(p[:, 0], p[:, 1])
+        wall_part = (r <= radius) & (r >= radius - wall) & (p[:, 2] >= 0) & (p[:, 2] <= height)
+        bottom = (r <= radius) & (p[:, 2] >= 0) & (p[:, 2] <= wall)
+        return wall_part | bottom
+
+    def in_handle(p):
+        # the ring's centre line: x = radius - wall/2 + ring cos t, z = z0 + ring sin t, t in ±90°
+        u, w = p[:, 0] - (radius - 0.5 * wall), p[:, 2] - z0
+        q = np.hypot(u, w) - ring
+        return (u >= 0) & (q * q + p[:, 1] ** 2 <= tube**2)
+
+    n_handle = max(1, int(0.15 * n))
+    body = _rejection(rng, n - n_handle, in_cup, [-radius, -radius, 0.0], [radius, radius, height])
+    reach = radius + ring + tube
+    handle = _rejection(
+        rng, n_handle, in_handle, [radius - wall, -tube, z0 - ring - tube], [reach, tube, z0 + ring + tube]
+    )
+    return np.concatenate([body, handle])
+
+
 def disc(n: int = 4000, seed: int = 0, radius: float = 1.0, thickness: float = 0.02) -> np.ndarray:
     """A nearly flat disc: thickness 1% of the diameter."""
     rng = np.random.default_rng(seed)
@@ -216,6 +244,7 @@ CLOUDS = {
     "cup": cup,
     "dumbbell": dumbbell,
     "torus": torus,
+    "mug": mug,
     "disc": disc,
     "blob": blob,
 }
@@ -226,6 +255,7 @@ DESCRIPTIONS = {
     "cup": "cup radius 0.6, depth 1.5, wall 0.08 (deep cavity)",
     "dumbbell": "balls r=0.5, 1.2 apart, neck radius 0.06",
     "torus": "R=1, r=0.3 (genus 1)",
+    "mug": "the cup with a half-ring handle (ring radius 0.45, tube 0.08): a cavity and a hole (genus 1)",
     "disc": "radius 1, thickness 0.02",
     "blob": "lumpy ball, jitter 0.02, 0.5% outliers",
 }

@@ -46,7 +46,7 @@ for _p in (ROOT, HERE):
 CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "disc", "blob"]
 # Clouds the tension foil (foil/tension.py, Python only for now) is measured on as well: it is
 # several times slower an iteration than the paper's foil, so not all of them fit the budget.
-TENSION_CLOUDS = ["focal_body", "star", "cup", "dumbbell", "torus", "blob"]
+TENSION_CLOUDS = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "blob"]
 
 
 def tension_budget(quick: bool) -> float:
