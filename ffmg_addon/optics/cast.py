@@ -25,12 +25,14 @@ from .records import RayRecords
 from .sources import aperture_for_points, aperture_for_surface, default_sources, make_rays
 from .threads import on_threads, two_cores
 from .trace import (
-    TraceResult,
+    TRACE_BLOCK,
+    JoinedTrace,
     exact_similarity,
     result_to_world,
     similarity_scale,
     trace,
     trace_surface,
+    trace_surface_into,
     transform_directions,
     transform_points,
 )
@@ -272,43 +274,18 @@ def trace_mesh_world(
 THREAD_MIN_RAYS = 100_000
 
 
-# Each half writes its result into the joined arrays on its own thread (no serial concatenation).
-_JOINED = {
-    "valid": (bool, ()),
-    "hit": (float, (3,)),
-    "direction": (float, (3,)),
-    "bounces": (np.int64, ()),
-    "segment": (np.int64, ()),
-    "first_normal": (float, (3,)),
-    "truncated": (bool, ()),
-}
-
-
 def _trace_surface_parallel(surface, o, d, max_bounces):
-    if len(o) < THREAD_MIN_RAYS or not two_cores():
+    n = len(o)
+    if n < THREAD_MIN_RAYS or not two_cores():
         return trace_surface(surface, o, d, max_bounces)
-    n, half = len(o), len(o) // 2
-    joined = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in _JOINED.items()}
-    path1 = np.empty((n, 1, 3))
-    paths = {}
-
-    def run(sl):
-        res = trace_surface(surface, o[sl], d[sl], max_bounces)
-        for k, arr in joined.items():
-            arr[sl] = getattr(res, k)
-        if res.path.shape[1] == 1:  # the usual width: one hit each
-            path1[sl] = res.path
-        paths[sl.start] = res.path
-
-    on_threads([partial(run, slice(0, half)), partial(run, slice(half, n))], name="ffmg-trace")
-    width = max(p.shape[1] for p in paths.values())
-    if width == 1:
-        path = path1
-    else:  # a half whose rays all bounced once has a narrower path
-        path = np.full((n, width, 3), np.nan)
-        for start, p in paths.items():
-            path[start : start + len(p), : p.shape[1]] = p
-    return TraceResult(path=path, **joined)
+    # Each thread traces its half block by block, writing into the joined arrays itself.
+    surface.validate()
+    o, d = np.asarray(o, dtype=float), np.asarray(d, dtype=float)
+    joined = JoinedTrace(n)
+    half = -(-n // 2 // TRACE_BLOCK) * TRACE_BLOCK  # the halves meet at a block boundary
+    halves = [range(0, half, TRACE_BLOCK), range(half, n, TRACE_BLOCK)]
+    on_threads([partial(trace_surface_into, joined, surface, o, d, max_bounces, r) for r in halves], name="ffmg-trace")
+    return joined.result()
 
 
 def trace_surface_world(surface, matrix=None, params: RayParams | None = None, extra_sources=()):

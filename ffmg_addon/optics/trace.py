@@ -44,9 +44,13 @@ def row_norms(v: np.ndarray) -> np.ndarray:
 
 
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """d − 2 (d·n) n, row by row, renormalised against round-off."""
-    r = d - 2.0 * np.einsum("ij,ij->i", d, n)[:, None] * n
-    r /= row_norms(r)[:, None]
+    """d − 2 (d·n) n, row by row. The normals are unit, so a unit d stays unit to rounding."""
+    twice_dn = d[:, 0] * n[:, 0]
+    twice_dn += d[:, 1] * n[:, 1]
+    twice_dn += d[:, 2] * n[:, 2]
+    twice_dn *= 2.0
+    r = n * twice_dn[:, None]
+    np.subtract(d, r, out=r)
     return r
 
 
@@ -54,49 +58,109 @@ def _kappa(surface) -> float:
     return 1.0 + surface.k
 
 
-def intersect_surface(surface, origins, dirs, on_surface=None, t_min: float = 0.0):
+def intersect_surface(surface, origins, dirs, on_surface=None, t_min=0.0):
     """Nearest hit of each ray with the mirror patch: (t, hit, unit normal); t = inf on a miss.
 
     ``on_surface`` (bool per ray) marks rays that start on the mirror (re-bounces): their
     root t = 0 is removed exactly.
+
+    The coefficients are formed in place, a column at a time. A ray whose quadratic has no
+    real root gets NaN roots (the square root of a negative discriminant), and every test of a
+    root is false for NaN, so such rays need no mask of their own; nor do the infinite roots of
+    A = 0 or q = 0. Each ray's point is formed once, at its nearer admissible root, and only the
+    rays whose nearer root lies off the mirror try the farther one.
     """
     o = np.asarray(origins, dtype=float)
     d = np.asarray(dirs, dtype=float)
-    R = surface.radius_of_curvature
+    R = float(surface.radius_of_curvature)
     trough = surface.shape == "CYLINDRICAL"
     kap = 1.0 if trough else _kappa(surface)
-    my = 0.0 if trough else 1.0  # the trough ignores y
-    A = d[:, 0] ** 2 + my * d[:, 1] ** 2 + kap * d[:, 2] ** 2
-    B = o[:, 0] * d[:, 0] + my * o[:, 1] * d[:, 1] + (kap * o[:, 2] - R) * d[:, 2]
-    C = o[:, 0] ** 2 + my * o[:, 1] ** 2 - 2 * R * o[:, 2] + kap * o[:, 2] ** 2
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+    n_rays = len(o)
+    tmp = np.empty(n_rays)
+    # A = dx² + dy² + κ dz², B = ox dx + oy dy + (κ oz − R) dz, C = ox² + oy² − 2R oz + κ oz²
+    # (the trough has no y terms, and κ = 1).
+    A = dx * dx
+    B = ox * dx
+    C = ox * ox
+    if not trough:
+        A += np.multiply(dy, dy, out=tmp)
+        B += np.multiply(oy, dy, out=tmp)
+        C += np.multiply(oy, oy, out=tmp)
+    np.multiply(dz, dz, out=tmp)
+    if kap != 1.0:
+        tmp *= kap
+    A += tmp
+    np.multiply(oz, kap, out=tmp)
+    tmp -= R
+    tmp *= dz
+    B += tmp
+    C -= np.multiply(oz, 2.0 * R, out=tmp)
+    np.multiply(oz, oz, out=tmp)
+    if kap != 1.0:
+        tmp *= kap
+    C += tmp
     if on_surface is not None and not on_surface.any():
         on_surface = None  # incoming rays: nothing starts on the mirror
     if on_surface is not None:
-        C = np.where(on_surface, 0.0, C)
-    disc = B * B - A * C
-    real = disc >= 0
-    sq = np.sqrt(np.where(real, disc, 0.0))
-    q = -(B + np.where(B >= 0, sq, -sq))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = np.where(A != 0, q / A, np.inf)
-        t2 = np.where(q != 0, C / q, np.inf)
-    best = np.full(len(o), np.inf)
-    for t in (t1, t2):
-        t = np.where(real & np.isfinite(t), t, np.inf)
-        if on_surface is not None:
-            # The root at the start point is exactly 0 for rays on the surface.
-            t = np.where(on_surface & (np.abs(t) <= 1e-12 * R), np.inf, t)
-        ok = np.isfinite(t) & (t > t_min)
-        tt = np.where(ok, t, 0.0)
-        p = [o[:, k] + tt * d[:, k] for k in range(3)]  # o + tt·d, a coordinate at a time
-        ok &= (R - kap * p[2]) >= -1e-12 * R  # the mirror's sheet
-        ok &= surface.inside_aperture(p[0], p[1])
-        best = np.where(ok & (t < best), t, best)
-    hit = o + np.where(np.isfinite(best), best, 0.0)[:, None] * d
+        C[on_surface] = 0.0
+    # q = −(B + sign(B) √(B² − A C)), roots q / A and C / q: no cancellation.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.multiply(B, B)
+        q -= np.multiply(A, C, out=tmp)
+        np.sqrt(q, out=q)
+        np.copysign(q, B, out=q)
+        q += B
+        np.negative(q, out=q)
+        roots = (np.divide(q, A, out=A), np.divide(C, q, out=C))
+    # The lowest admissible t: above t_min and, for rays on the surface, clear of their start.
+    lowest = np.broadcast_to(np.asarray(t_min, dtype=float), (n_rays,))
+    if on_surface is not None:
+        lowest = np.where(on_surface, np.maximum(lowest, 1e-12 * R), lowest)
+
+    def on_mirror(p):  # the points p (rows) on the mirror's sheet, where R − κ z ≥ 0, and in its outline
+        inside = surface.inside_aperture(p[:, 0], p[:, 1])
+        if kap != 0.0:  # (a paraboloid has one sheet)
+            z_term = np.multiply(p[:, 2], -kap)
+            z_term += R
+            inside &= z_term >= -1e-12 * R
+        return inside
+
+    # The nearer root above ``lowest`` is tried first; only rays whose nearer root is off the
+    # mirror try the farther one. (fmin and fmax pass over a NaN root to the other.)
+    with np.errstate(invalid="ignore"):  # a NaN or infinite root makes NaN points: rejected
+        near, far = np.fmin(*roots), np.fmax(*roots)
+        near_ok = near > lowest
+        first = np.where(near_ok, near, far)
+        hit = d * first[:, None]
+        hit += o
+        hits = on_mirror(hit)
+        hits &= first > lowest  # (an infinite root's point is off the mirror)
+        near_ok &= ~hits
+        near_ok &= far < np.inf
+        retry = np.flatnonzero(near_ok)
+        if len(retry):
+            t_far = far[retry]
+            p = d[retry] * t_far[:, None]
+            p += o[retry]
+            again = on_mirror(p)
+            again &= t_far > near[retry]
+            first[retry[again]] = t_far[again]
+            hit[retry[again]] = p[again]
+            hits[retry[again]] = True
+    best = np.where(hits, first, np.inf)
+    miss = np.flatnonzero(~hits)
+    if len(miss):
+        hit[miss] = o[miss]
     n = np.empty_like(hit)
     np.negative(hit[:, 0], out=n[:, 0])
-    np.multiply(-my, hit[:, 1], out=n[:, 1])
-    np.subtract(R, kap * hit[:, 2], out=n[:, 2])
+    if trough:
+        n[:, 1] = 0.0
+    else:
+        np.negative(hit[:, 1], out=n[:, 1])
+    np.multiply(hit[:, 2], -kap, out=n[:, 2])
+    n[:, 2] += R
     n /= row_norms(n)[:, None]
     return best, hit, n
 
@@ -260,10 +324,72 @@ def surface_intersector(surface, segment_of=None):
     return run
 
 
-def trace_surface(surface, origins, dirs, max_bounces: int = 4) -> TraceResult:
-    """Trace rays (local frame) off an exact MirrorSurface."""
+# Rays that trace_surface traces at a time. Its numpy passes (a few dozen over 8 bytes a ray)
+# then run over arrays that stay in a core's cache rather than over millions of rays in main
+# memory, which is several times slower per ray; rays are independent, so the result is the
+# same bit for bit.
+TRACE_BLOCK = 1 << 14
+
+# The per-ray fields of a TraceResult besides ``path``: (dtype, trailing shape).
+RESULT_FIELDS = {
+    "valid": (bool, ()),
+    "hit": (float, (3,)),
+    "direction": (float, (3,)),
+    "bounces": (np.int64, ()),
+    "segment": (np.int64, ()),
+    "first_normal": (float, (3,)),
+    "truncated": (bool, ()),
+}
+
+
+class JoinedTrace:
+    """The TraceResult of ``n`` rays, put together from traces of consecutive spans of them
+    (spans may be filled from several threads: each writes its own rows)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.fields = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in RESULT_FIELDS.items()}
+        self.one_hit = np.empty((n, 1, 3))  # the usual path: one hit a ray
+        self.wider = {}  # first row → path of a span where some ray bounced again
+
+    def put(self, start: int, res: TraceResult) -> None:
+        rows = slice(start, start + len(res.valid))
+        for k, arr in self.fields.items():
+            arr[rows] = getattr(res, k)
+        if res.path.shape[1] == 1:
+            self.one_hit[rows] = res.path
+        else:
+            self.wider[start] = res.path
+
+    def result(self) -> TraceResult:
+        path = self.one_hit
+        if self.wider:  # as wide as the widest span, NaN past each span's own width
+            width = max(p.shape[1] for p in self.wider.values())
+            path = np.full((self.n, width, 3), np.nan)
+            path[:, :1] = self.one_hit
+            for start, p in self.wider.items():
+                path[start : start + len(p), : p.shape[1]] = p
+        return TraceResult(path=path, **self.fields)
+
+
+def trace_surface_into(joined: JoinedTrace, surface, origins, dirs, max_bounces: int, rows: range) -> None:
+    """Trace the rays ``rows`` (a range stepped by the block size) into ``joined``, block by block."""
+    intersector = surface_intersector(surface)
+    for start in rows:
+        stop = min(start + rows.step, rows.stop)
+        joined.put(start, trace(intersector, origins[start:stop], dirs[start:stop], max_bounces))
+
+
+def trace_surface(surface, origins, dirs, max_bounces: int = 4, block: int = TRACE_BLOCK) -> TraceResult:
+    """Trace rays (local frame) off an exact MirrorSurface, ``block`` rays at a time."""
     surface.validate()
-    return trace(surface_intersector(surface), origins, dirs, max_bounces)
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(dirs, dtype=float)
+    if len(o) <= block:
+        return trace(surface_intersector(surface), o, d, max_bounces)
+    joined = JoinedTrace(len(o))
+    trace_surface_into(joined, surface, o, d, max_bounces, range(0, len(o), block))
+    return joined.result()
 
 
 # -- frames ---------------------------------------------------------------------------

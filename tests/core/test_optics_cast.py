@@ -128,16 +128,16 @@ def assert_same(x, y, name, atol=1e-12):
 
 @pytest.mark.parametrize("split", ["both once", "one half again", "both again"])
 def test_two_thread_trace_result_is_the_one_thread_result(monkeypatch, split):
-    """Every field of the joined TraceResult (each half written into the joined arrays on its own
-    thread) equals the one-thread trace (integers exactly, floats to 1e-12), also when only one
-    half has rays that meet the mirror again (its path is then wider, the other half's is padded
-    with NaN)."""
+    """Every field of the joined TraceResult (each half traced block by block and written into the
+    joined arrays on its own thread) equals the one-thread trace (integers exactly, floats to
+    1e-12), also when only one half has rays that meet the mirror again (its path is then wider,
+    the other half's is padded with NaN)."""
     import dataclasses
 
     from ffmg_addon.optics import cast as cast_mod
-    from ffmg_addon.optics.trace import TraceResult, trace_surface
+    from ffmg_addon.optics.trace import RESULT_FIELDS, TraceResult, trace_surface
 
-    assert {f.name for f in dataclasses.fields(TraceResult)} == set(cast_mod._JOINED) | {"path"}
+    assert {f.name for f in dataclasses.fields(TraceResult)} == set(RESULT_FIELDS) | {"path"}
     s = MirrorSurface("SPHERICAL", 1.0, 1.9)  # deep: rays far off the axis bounce again
     rng = np.random.default_rng(4)
     n = 400
@@ -149,6 +149,7 @@ def test_two_thread_trace_result_is_the_one_thread_result(monkeypatch, split):
     d = np.tile([0.0, 0.0, -1.0], (2 * n, 1))
     one = trace_surface(s, o, d, 4)
     monkeypatch.setattr(cast_mod, "THREAD_MIN_RAYS", 10)
+    monkeypatch.setattr(cast_mod, "TRACE_BLOCK", 100)  # halves of four blocks each
     two = cast_mod._trace_surface_parallel(s, o, d, 4)
     assert (one.bounces.max() > 1) == (split != "both once")
     for f in dataclasses.fields(TraceResult):
