@@ -139,8 +139,8 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min=0.0):
         hits &= first > lowest  # (an infinite root's point is off the mirror)
         near_ok &= ~hits
         near_ok &= far < np.inf
-        retry = np.flatnonzero(near_ok)
-        if len(retry):
+        if near_ok.any():
+            retry = np.flatnonzero(near_ok)
             t_far = far[retry]
             p = d[retry] * t_far[:, None]
             p += o[retry]
@@ -150,8 +150,8 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min=0.0):
             hit[retry[again]] = p[again]
             hits[retry[again]] = True
     best = np.where(hits, first, np.inf)
-    miss = np.flatnonzero(~hits)
-    if len(miss):
+    if not hits.all():
+        miss = np.flatnonzero(~hits)
         hit[miss] = o[miss]
     n = np.empty_like(hit)
     np.negative(hit[:, 0], out=n[:, 0])
@@ -161,7 +161,10 @@ def intersect_surface(surface, origins, dirs, on_surface=None, t_min=0.0):
         np.negative(hit[:, 1], out=n[:, 1])
     np.multiply(hit[:, 2], -kap, out=n[:, 2])
     n[:, 2] += R
-    n /= row_norms(n)[:, None]
+    if kap == 1.0:  # a sphere or a circular trough: (−x, −y, R − z) is the radius, of length R
+        n *= 1.0 / R
+    else:
+        n /= row_norms(n)[:, None]
     return best, hit, n
 
 
@@ -285,13 +288,20 @@ def cannot_return(surface, p, d):
     scale = surface.radius_of_curvature + surface.aperture
     dz = d[:, 2]
     rising = dz > 1e-6
-    t_top = np.maximum(z_top + 1e-9 * scale - p[:, 2], 0.0) / np.where(rising, dz, 1.0)
-    q = p + t_top[:, None] * d
-    if trough:
-        rho_p, rho_q = p[:, 0] ** 2, q[:, 0] ** 2
-    else:
-        rho_p, rho_q = p[:, 0] ** 2 + p[:, 1] ** 2, q[:, 0] ** 2 + q[:, 1] ** 2
-    return rising & (rho_q <= rho_p - 1e-9 * half**2)
+    t_top = np.subtract(z_top + 1e-9 * scale, p[:, 2])
+    np.maximum(t_top, 0.0, out=t_top)
+    t_top /= np.where(rising, dz, 1.0)
+    rho_p, rho_q = np.zeros(len(p)), np.zeros(len(p))  # ρ² at p and at q = p + t_top d
+    for k in (0,) if trough else (0, 1):
+        pk = p[:, k]
+        qk = t_top * d[:, k]
+        qk += pk
+        rho_p += pk * pk
+        qk *= qk
+        rho_q += qk
+    rho_p -= 1e-9 * half**2
+    rising &= rho_q <= rho_p
+    return rising
 
 
 def surface_intersector(surface, segment_of=None):
@@ -307,9 +317,9 @@ def surface_intersector(surface, segment_of=None):
         test = np.arange(n_rays)
         if on_surface.any():
             test = np.flatnonzero(~(on_surface & cannot_return(surface, o, d)))
-            if len(test) == 0:  # every ray leaves for good: no hits, nothing to compute
-                nothing = np.zeros(n_rays, dtype=np.int64)
-                return np.full(n_rays, np.inf), o, np.full((n_rays, 3), np.nan), nothing, nothing
+            if len(test) == 0:  # every ray leaves for good: no hits, nothing to compute (read-only views)
+                nothing = np.broadcast_to(np.int64(0), (n_rays,))
+                return np.broadcast_to(np.inf, (n_rays,)), o, np.broadcast_to(np.nan, (n_rays, 3)), nothing, nothing
         if len(test) == n_rays:
             t, hit, n = intersect_surface(surface, o, d, on_surface, t_min=1e-12 * scale * on_surface)
         else:
@@ -344,29 +354,30 @@ RESULT_FIELDS = {
 
 class JoinedTrace:
     """The TraceResult of ``n`` rays, put together from traces of consecutive spans of them
-    (spans may be filled from several threads: each writes its own rows)."""
+    (spans may be filled from several threads: each writes its own rows).
+
+    A path one hit wide is the last hit itself, so it is not stored twice: the joined path is
+    then a view of ``hit`` (as RayRecords reads a missing path)."""
 
     def __init__(self, n: int):
         self.n = n
         self.fields = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in RESULT_FIELDS.items()}
-        self.one_hit = np.empty((n, 1, 3))  # the usual path: one hit a ray
         self.wider = {}  # first row → path of a span where some ray bounced again
 
     def put(self, start: int, res: TraceResult) -> None:
         rows = slice(start, start + len(res.valid))
         for k, arr in self.fields.items():
             arr[rows] = getattr(res, k)
-        if res.path.shape[1] == 1:
-            self.one_hit[rows] = res.path
-        else:
+        if res.path.shape[1] > 1:
             self.wider[start] = res.path
 
     def result(self) -> TraceResult:
-        path = self.one_hit
+        hit = self.fields["hit"]
+        path = hit[:, None, :]
         if self.wider:  # as wide as the widest span, NaN past each span's own width
             width = max(p.shape[1] for p in self.wider.values())
             path = np.full((self.n, width, 3), np.nan)
-            path[:, :1] = self.one_hit
+            path[:, 0] = hit
             for start, p in self.wider.items():
                 path[start : start + len(p), : p.shape[1]] = p
         return TraceResult(path=path, **self.fields)
