@@ -226,6 +226,7 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
         w_s = w[seg] if lengths else None
         e_all = np.arange(int(n_seg[-1]), dtype=float)
         E1 = np.column_stack([e_all, np.ones_like(e_all)])  # rows (e, 1): one product gives start + e·slope
+        e_step = e_all * sb
         hs_s, rq_s = np.stack([h_s, s1_s]), np.stack([r_s, q1_s])
         work = np.empty((4, max(sizes)))
         for (i, j), nel in zip(chunks, sizes):
@@ -242,7 +243,7 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
             flat += fl
             if not fuse:
                 flat += base_s[i:j]
-                flat += (e * sb)[:, None]
+                flat += e_step[:M, None]
             ragged = int(n_seg[i]) != M
             valid = e[:, None] < n_seg[i:j] if ragged else None
             wrow = w_s[i:j] if lengths else None
@@ -252,15 +253,10 @@ def _pass(acc, n_ev, s1, h, q1, r, base, step_b, step_o, w, tol, sign, skip, bud
                 if ragged:
                     q[~valid] = 1.0
                     sig[~valid] = 1.0
-                if min(q.min(), sig.min()) < two:
-                    rb = np.minimum(q, sig).min(axis=0) < two
+                if min(q.min(), sig.min()) < two:  # the flagged rays' crossings go to the discarded slot
+                    rb = np.flatnonzero(np.minimum(q, sig).min(axis=0) < two)
                     flagged[seg[i:j][rb]] = True
-                    keep = ~rb
-                    flat, sig = flat[:, keep], sig[:, keep]
-                    if ragged:
-                        valid = valid[:, keep]
-                    if lengths:
-                        wrow = wrow[keep]
+                    flat[:, rb] = trash
             if ragged:
                 flat[~valid] = trash
             idx, wr, wf = acc.reserve(sb, sign, flat.size)
