@@ -302,18 +302,28 @@ def density_grid(
 # a box that cuts a sphere's caustic ring gives the round focal body a square footprint.
 GROW_ROUNDS = 8
 GROW_LIMIT = 4  # the grown grid's longest side, at most this many times the requested resolution
+# The first round adds a sixteenth of the grid's cells along the axis (at least two), each later
+# round twice as many as the one before: the body usually overhangs the box by a layer or two,
+# and every added layer is binned afresh for every ray that crosses it.
+GROW_FIRST = 16
 
 
-def boundary_growth(counts, floor: int) -> np.ndarray:
+def growth_steps(shape, round_: int) -> np.ndarray:
+    """Cells a side grows by along each axis in growth round ``round_`` (0 first) of a grid of ``shape``."""
+    return np.array([max(2, int(np.ceil(n / GROW_FIRST))) << round_ for n in shape], dtype=np.int64)
+
+
+def boundary_growth(counts, floor: int, steps=None) -> np.ndarray:
     """Cells to add (3 × 2: per axis, below and above) so the boundary layers come under ``floor``.
 
-    A side whose outermost layer has a cell at or above the floor gains a quarter of the
-    grid's cells along that axis (at least two)."""
+    A side whose outermost layer has a cell at or above the floor gains ``steps[axis]`` cells
+    (default: growth_steps of the first round)."""
     counts = np.asarray(counts)
+    steps = growth_steps(counts.shape, 0) if steps is None else steps
     add = np.zeros((3, 2), dtype=np.int64)
     for a in range(3):
         n = counts.shape[a]
-        step = max(2, int(np.ceil(n / 4)))
+        step = int(steps[a])
         for side, index in ((0, 0), (1, n - 1)):
             if np.take(counts, index, axis=a).max(initial=0) >= floor:
                 add[a, side] = step
@@ -362,9 +372,10 @@ def fitted_density(records, lo, hi, params, floor: int, grow: bool = True):
     grid = make_grid(lo, hi, params.grid_resolution, params.max_memory_mb)
     limit = GROW_LIMIT * max(int(params.grid_resolution), max(grid.shape))
     counts = density_grid(records, grid, params.count_incoming, params.max_memory_mb, path_lengths=False).counts
+    first_shape = grid.shape
     rounds, clipped = 0, False
     while True:
-        add = boundary_growth(counts, floor)
+        add = boundary_growth(counts, floor, growth_steps(first_shape, rounds))
         if not add.any():
             break
         shape = np.asarray(grid.shape) + add.sum(axis=1)
