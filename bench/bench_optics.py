@@ -49,7 +49,7 @@ def best(fn, repeat):
     return min(times), out
 
 
-def operator_bench(a, report, loop=None):
+def operator_bench(a, report, loop=None, ratios=None):
     """ffmg.cast_rays end to end (trace + grid + focal body + Blender objects), from the source tree.
 
     With ``loop`` (the bare BVHTree loop), the analytic casts alternate with runs of it, so
@@ -74,6 +74,7 @@ def operator_bench(a, report, loop=None):
     mirror = bpy.context.active_object
 
     inner = []
+    ratios = {} if ratios is None else ratios
 
     def cast():
         bpy.context.view_layer.objects.active = mirror
@@ -107,6 +108,13 @@ def operator_bench(a, report, loop=None):
             "bvhtree_python_loop_paired",
             min(loops),
             extra=f"(the bare loop again, each run just before a cast; trace + grid / loop {tg / min(loops):.2f})",
+        )
+        # The issue's ratio, best against best, and each cast against the loop run just before it.
+        pairs = [c[0] / lp for c, lp in zip(inner, loops)]
+        ratios.update(best=tg / min(loops), pairs=pairs)
+        print(
+            f"{'ratio_cast_rays_over_loop':<28} {tg / min(loops):8.3f}     (the goal: at most 1; best trace + grid "
+            f"over the best loop; each pair: {', '.join(f'{x:.2f}' for x in pairs)})"
         )
     del mirror["ffmg_mirror"]
     for tracer in ("BVH", "NUMPY"):
@@ -202,7 +210,8 @@ def stages(a, s, report, results):
 
             t, _ = best(loop, a.repeat)
             report("bvhtree_python_loop", t, extra="(bare ray_cast loop, no reflection)")
-            operator_bench(a, report, loop)
+            ratios = results.setdefault("cast_rays_over_loop", {})
+            operator_bench(a, report, loop, ratios)
 
 
 def main(argv=None):
@@ -253,6 +262,13 @@ def main(argv=None):
             )
             for key, sec, rate, extra in rows:
                 fh.write(f"| {key} | {sec:.3f} | {rate:,.0f} | {extra.strip('()')} |\n")
+            ratio = results.get("cast_rays_over_loop")
+            if ratio:
+                fh.write(
+                    f"\n`cast_rays` (trace + grid) over the bare `BVHTree.ray_cast` loop: **{ratio['best']:.2f}** "
+                    f"(the goal: at most 1; best against best; each cast against the loop run just before it: "
+                    f"{', '.join(f'{x:.2f}' for x in ratio['pairs'])}).\n"
+                )
 
 
 if __name__ == "__main__":

@@ -19,13 +19,21 @@ at polar angle φ_k = (2k − 1) θ − (k − 1) π (point C + R (sin φ_k, 0, 
 is on the mirror while |φ_k| ≤ θ_max, with sin θ_max = D / (2R).
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from ffmg_addon.mirrors import MirrorSurface
 from ffmg_addon.optics.errors import OpticsError
 from ffmg_addon.optics.sources import Source, aperture_for_surface, make_rays
-from ffmg_addon.optics.trace import intersect_surface, result_to_world, similarity_scale, trace_surface
+from ffmg_addon.optics.trace import (
+    TraceResult,
+    intersect_surface,
+    result_to_world,
+    similarity_scale,
+    trace_surface,
+)
 
 R = 2.0
 
@@ -278,3 +286,23 @@ def test_a_beam_that_all_hits_traces_as_it_does_beside_a_miss(shape):
         np.testing.assert_allclose(full.direction, want, atol=1e-12)
     v = np.random.default_rng(0).normal(size=(1000, 3))
     np.testing.assert_array_equal(row_norms(v), np.linalg.norm(v, axis=1))
+
+
+def test_tracing_in_blocks_changes_nothing():
+    """trace_surface traces block by block (JoinedTrace): the same rays in one piece and in small
+    blocks, where some blocks have rays that bounce again (wider paths) and some do not, or miss."""
+    from ffmg_addon.optics.trace import surface_intersector, trace
+
+    s = MirrorSurface("SPHERICAL", 1.0, 1.9)  # deep: rays far off the axis bounce again
+    rng = np.random.default_rng(7)
+    h = np.r_[rng.uniform(0.0, 0.3, 300), rng.uniform(0.85, 0.94, 100), rng.uniform(1.0, 1.5, 50)]  # last: misses
+    a = rng.uniform(0, 2 * np.pi, len(h))
+    o = np.stack([h * np.cos(a), h * np.sin(a), np.full(len(h), 2.0)], axis=1)
+    d = np.tile([0.0, 0.0, -1.0], (len(h), 1))
+    whole = trace(surface_intersector(s), o, d, 4)
+    blocks = trace_surface(s, o, d, 4, block=97)
+    assert whole.path.shape[1] > 1 and not whole.valid.all()
+    for f in dataclasses.fields(TraceResult):
+        x, y = getattr(whole, f.name), getattr(blocks, f.name)
+        assert x.shape == y.shape, f.name
+        np.testing.assert_array_equal(x, y, err_msg=f.name)
