@@ -6,9 +6,10 @@ Optiland 0.6.3 (PyPI ``optiland``, a benchmark-only dependency: it wants numpy 2
 runs this in a venv of its own, ``bench/.venv-peer``, beside the core, which needs only numpy
 and scipy) traces prepared rays off a spherical mirror (R = 2, D = 1, the rays along −Z filling
 the aperture, starting on the plane z = 0.1 above the vertex) with ``Surface.trace``, and the
-core's ``trace_surface`` traces the very same rays. Both results are checked against each other
-(the reflected directions and hit points agree to 1e-9) before the times count. The ratio printed
-is core / Optiland: at most 1 means the core is at least as fast.
+core's ``trace_surface`` traces the very same rays, the two alternating run by run. Both results
+are checked against each other (the reflected directions and hit points agree to 1e-9) before the
+times count. The ratio printed is core / Optiland, best over best (and run by run): at most 1
+means the core is at least as fast.
 """
 
 from __future__ import annotations
@@ -79,8 +80,15 @@ def main(argv=None):
     def core():
         return trace_surface(s, o, d, max_bounces=1)
 
-    t_peer, pr = best(peer, a.repeat)
-    t_core, cr = best(core, a.repeat)
+    # The two alternate, run by run, so a change in the machine's load falls on both.
+    peer_times, core_times = [], []
+    for _ in range(a.repeat):
+        t_peer, pr = best(peer, 1)
+        t_core, cr = best(core, 1)
+        peer_times.append(t_peer)
+        core_times.append(t_core)
+    t_peer, t_core = min(peer_times), min(core_times)
+    pairs = [c / p for c, p in zip(core_times, peer_times)]
     # The same physics: hits and reflected directions agree.
     hit_p = np.stack([np.asarray(pr.x), np.asarray(pr.y), np.asarray(pr.z)], axis=1)
     dir_p = np.stack([np.asarray(pr.L), np.asarray(pr.M), np.asarray(pr.N)], axis=1)
@@ -94,6 +102,7 @@ def main(argv=None):
         "optiland_seconds": t_peer,
         "core_seconds": t_core,
         "core_over_optiland": ratio,
+        "pairs": pairs,
         "load_average": os.getloadavg()[0],
         "cpus": os.cpu_count(),
     }
@@ -101,7 +110,10 @@ def main(argv=None):
         f"{'optiland_surface_trace':<28} {t_peer:8.3f} s  {n / t_peer / 1e6:6.2f} M rays/s  (Optiland {peer_version})"
     )
     print(f"{'core_trace_surface':<28} {t_core:8.3f} s  {n / t_core / 1e6:6.2f} M rays/s")
-    print(f"{'core_over_optiland':<28} {ratio:8.3f}     (the goal: at most 1; same rays, same process)")
+    print(
+        f"{'core_over_optiland':<28} {ratio:8.3f}     (the goal: at most 1; same rays, same process; best over best; "
+        f"run by run: {', '.join(f'{x:.2f}' for x in pairs)})"
+    )
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=2)
@@ -130,8 +142,9 @@ def write_section(path, r) -> None:
             f"{r['rays'] / r['optiland_seconds'] / 1e6:.2f} |",
             f"| the core's `trace_surface` | {r['core_seconds']:.3f} | {r['rays'] / r['core_seconds'] / 1e6:.2f} |",
             "",
-            f"core / Optiland: **{r['core_over_optiland']:.2f}** (the goal: at most 1). Hits and reflected directions "
-            "agree to 1e-9.",
+            f"core / Optiland: **{r['core_over_optiland']:.2f}** (the goal: at most 1; best over best, the two "
+            f"alternating run by run; run by run: {', '.join(f'{x:.2f}' for x in r['pairs'])}). Hits and reflected "
+            "directions agree to 1e-9.",
             "",
         ]
     )

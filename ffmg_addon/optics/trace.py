@@ -352,6 +352,12 @@ RESULT_FIELDS = {
 }
 
 
+# Fields that are zero for most rays (one mirror, or every ray within its bounces): their joined
+# arrays start as zeros (pages the system hands out only when written), and a span writes them
+# only where it has a nonzero value.
+_MOSTLY_ZERO = ("segment", "truncated")
+
+
 class JoinedTrace:
     """The TraceResult of ``n`` rays, put together from traces of consecutive spans of them
     (spans may be filled from several threads: each writes its own rows).
@@ -361,13 +367,18 @@ class JoinedTrace:
 
     def __init__(self, n: int):
         self.n = n
-        self.fields = {k: np.empty((n, *tail), dtype=dt) for k, (dt, tail) in RESULT_FIELDS.items()}
+        self.fields = {
+            k: (np.zeros if k in _MOSTLY_ZERO else np.empty)((n, *tail), dtype=dt)
+            for k, (dt, tail) in RESULT_FIELDS.items()
+        }
         self.wider = {}  # first row → path of a span where some ray bounced again
 
     def put(self, start: int, res: TraceResult) -> None:
         rows = slice(start, start + len(res.valid))
         for k, arr in self.fields.items():
-            arr[rows] = getattr(res, k)
+            v = getattr(res, k)
+            if k not in _MOSTLY_ZERO or v.any():
+                arr[rows] = v
         if res.path.shape[1] > 1:
             self.wider[start] = res.path
 
