@@ -436,7 +436,9 @@ def _short(res):
     if not res.get("ok"):
         return res.get("error", "failed")
     if res.get("task", {}).get("kind") in ("optics", "floor", "wave"):
-        return f"{res.get('seconds', 0):.1f} s"
+        # An optics run's goal line (cast_rays over the bare BVHTree loop), when it measured one.
+        ratio = [ln.strip() for ln in res.get("stdout", "").splitlines() if ln.startswith("ratio_cast_rays_over_loop")]
+        return f"{res.get('seconds', 0):.1f} s" + (f"; {' '.join(ratio[0].split())}" if ratio else "")
     m = res.get("metrics", {})
     parts = [f"{res.get('seconds', 0):.2f} s", f"V={m.get('vertices')}"]
     if res.get("iterations") is not None:
