@@ -306,6 +306,7 @@ GROW_LIMIT = 4  # the grown grid's longest side, at most this many times the req
 # round twice as many as the one before: the body usually overhangs the box by a layer or two,
 # and every added layer is binned afresh for every ray that crosses it.
 GROW_FIRST = 16
+WHOLE_SHELL_BOXES = 2  # a growth that needs more boxes than this bins the grown grid whole
 
 
 def growth_steps(shape, round_: int) -> np.ndarray:
@@ -330,49 +331,109 @@ def boundary_growth(counts, floor: int, steps=None) -> np.ndarray:
     return add
 
 
-def _shell_boxes(shape, add):
-    """The grown grid less the old one as at most six disjoint boxes: (start, stop) index ranges
-    per axis in the grown grid. Axis 0's two slabs take the whole of axes 1 and 2; axis 1's,
-    the old range of axis 0; axis 2's, the old ranges of axes 0 and 1."""
+def _shell_slabs(shape, add, order=(0, 1, 2)):
+    """The grown grid less the old one as at most six disjoint boxes, (axis, side, box) with box
+    the (start, stop) index ranges per axis in the grown grid, the slabs of the axes in
+    ``order``. The first axis' two slabs take the whole of the other two axes; the second's,
+    the old range of the first; the last's, the old ranges of both others."""
     shape, add = np.asarray(shape), np.asarray(add)
     new = shape + add.sum(axis=1)
     old = [(int(add[a, 0]), int(add[a, 0] + shape[a])) for a in range(3)]
-    boxes = []
-    for a in range(3):
-        ranges = [old[b] if b < a else (0, int(new[b])) for b in range(3)]
+    place = {a: i for i, a in enumerate(order)}
+    slabs = []
+    for a in order:
+        ranges = [old[b] if place[b] < place[a] else (0, int(new[b])) for b in range(3)]
         for side in (0, 1):
             span = (0, old[a][0]) if side == 0 else (old[a][1], int(new[a]))
             if span[1] > span[0]:
                 box = list(ranges)
                 box[a] = span
-                boxes.append(box)
-    return boxes
+                slabs.append((a, side, box))
+    return slabs
 
 
-def _grown_counts(records, grid, counts, add, include_incoming, max_memory_mb):
+def _shell_boxes(shape, add, order=(0, 1, 2)):
+    """The boxes of _shell_slabs."""
+    return [box for _, _, box in _shell_slabs(shape, add, order)]
+
+
+def _grown_counts(records, grid, counts, add, include_incoming, max_memory_mb, ahead=None):
     """Counts on ``grid`` grown by ``add`` cells: the old counts where they were, and only the
-    added shell binned afresh (a ray's count in a cell depends on that cell alone)."""
+    added shell binned afresh (a ray's count in a cell depends on that cell alone).
+
+    ``ahead`` = (axis, side, counts): the cells already counted on that side of ``grid`` along
+    that axis (as many layers as ``counts`` has there beyond the grid), used where ``add`` grows
+    that side by exactly that many."""
     shape = np.asarray(grid.shape) + add.sum(axis=1)
     out = np.zeros(tuple(int(x) for x in shape), dtype=np.int32)
     o = add[:, 0]
     out[o[0] : o[0] + grid.shape[0], o[1] : o[1] + grid.shape[1], o[2] : o[2] + grid.shape[2]] = counts
     lo = grid.lo - o * grid.cell
-    for box in _shell_boxes(grid.shape, add):
+    known, order = None, (0, 1, 2)
+    if ahead is not None:
+        axis, side, beyond = ahead
+        layers = beyond.shape[axis] - grid.shape[axis]
+        if add[axis, side] == layers:
+            # That side's slab goes last, over the old ranges of the other axes: the cells counted ahead.
+            order = tuple(b for b in range(3) if b != axis) + (axis,)
+            span = slice(0, layers) if side == 0 else slice(grid.shape[axis], grid.shape[axis] + layers)
+            known = (axis, side, beyond[tuple(span if b == axis else slice(None) for b in range(3))])
+    slabs = [(a, side, box) for a, side, box in _shell_slabs(grid.shape, add, order)]
+    grown = GridSpec(lo, grid.cell, tuple(int(x) for x in shape))
+    if sum(known is None or (a, side) != known[:2] for a, side, _ in slabs) > WHOLE_SHELL_BOXES:
+        # Each slab is a pass of its own over every ray that crosses it: past a few, one pass
+        # over the whole grown grid costs less (a coarse grid's rays cross few cells each).
+        return grown, density_grid(records, grown, include_incoming, max_memory_mb, path_lengths=False).counts
+    for a, side, box in slabs:
+        where = tuple(slice(b[0], b[1]) for b in box)
+        if known is not None and (a, side) == known[:2]:
+            out[where] = known[2]
+            continue
         start = np.array([b[0] for b in box])
         part = GridSpec(lo + start * grid.cell, grid.cell, tuple(int(b[1] - b[0]) for b in box))
-        sub = density_grid(records, part, include_incoming, max_memory_mb, path_lengths=False).counts
-        out[tuple(slice(b[0], b[1]) for b in box)] = sub
-    return GridSpec(lo, grid.cell, tuple(int(x) for x in shape)), out
+        out[where] = density_grid(records, part, include_incoming, max_memory_mb, path_lengths=False).counts
+    return grown, out
 
 
-def fitted_density(records, lo, hi, params, floor: int, grow: bool = True):
+def exit_side(records):
+    """(axis, side) of the box the reflected light mostly leaves through: the axis of its mean
+    direction's largest component, and that component's sign (side 1: towards +axis)."""
+    v = np.asarray(records.valid)
+    d = records.direction if v.all() else records.direction[v]
+    mean = np.einsum("ij->j", d)
+    axis = int(np.argmax(np.abs(mean)))
+    return axis, int(mean[axis] > 0)
+
+
+def fitted_density(records, lo, hi, params, floor: int, grow: bool = True, ahead: bool = True):
     """(DensityGrid, rounds grown, clipped) on the box [lo, hi] made into a grid, grown (with
     ``grow``) until no boundary cell reaches the floor; ``clipped`` says the boundary still
-    had such cells when growing stopped (GROW_ROUNDS, GROW_LIMIT or the memory limit)."""
+    had such cells when growing stopped (GROW_ROUNDS, GROW_LIMIT or the memory limit).
+
+    With ``ahead``, the first pass also counts the first growth step's layers on the side the
+    light leaves through (exit_side): a converging beam's body usually overhangs the box there,
+    and those layers then come with the first pass's rays set up once, not with a pass of
+    their own. Unneeded, they are dropped: the result is the same either way."""
     grid = make_grid(lo, hi, params.grid_resolution, params.max_memory_mb)
     limit = GROW_LIMIT * max(int(params.grid_resolution), max(grid.shape))
-    counts = density_grid(records, grid, params.count_incoming, params.max_memory_mb, path_lengths=False).counts
     first_shape = grid.shape
+    extra = None
+    if grow and ahead:
+        axis, side = exit_side(records)
+        extra = np.zeros((3, 2), dtype=np.int64)
+        extra[axis, side] = growth_steps(first_shape, 0)[axis]
+        shape = np.asarray(grid.shape) + extra.sum(axis=1)
+        if grid_memory_bytes(shape) / 2**20 > params.max_memory_mb or shape.max() > limit:
+            extra = None
+    if extra is None:
+        counts = density_grid(records, grid, params.count_incoming, params.max_memory_mb, path_lengths=False).counts
+        beyond = None
+    else:
+        shape = tuple(int(x) for x in np.asarray(grid.shape) + extra.sum(axis=1))
+        wide = GridSpec(grid.lo - extra[:, 0] * grid.cell, grid.cell, shape)
+        beyond = density_grid(records, wide, params.count_incoming, params.max_memory_mb, path_lengths=False).counts
+        own = tuple(slice(int(extra[b, 0]), int(extra[b, 0]) + grid.shape[b]) for b in range(3))
+        counts = beyond[own]
     rounds, clipped = 0, False
     while True:
         add = boundary_growth(counts, floor, growth_steps(first_shape, rounds))
@@ -383,8 +444,11 @@ def fitted_density(records, lo, hi, params, floor: int, grow: bool = True):
         if not grow or rounds == GROW_ROUNDS or too_big:
             clipped = True
             break
-        grid, counts = _grown_counts(records, grid, counts, add, params.count_incoming, params.max_memory_mb)
+        known = None if rounds or beyond is None else (axis, side, beyond)
+        grid, counts = _grown_counts(records, grid, counts, add, params.count_incoming, params.max_memory_mb, known)
         rounds += 1
+    if beyond is not None and rounds == 0:
+        counts = np.ascontiguousarray(counts)  # the grid's own cells, not a view of the wider count
     final = grid
     dg = DensityGrid(final, counts, compute_path_length=lambda: _path_lengths(records, final, params.count_incoming))
     return dg, rounds, clipped

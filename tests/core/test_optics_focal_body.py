@@ -92,3 +92,28 @@ def test_the_shell_boxes_cover_the_added_cells_once(add):
     old = np.zeros_like(hits, dtype=bool)
     old[tuple(slice(add[a, 0], add[a, 0] + shape[a]) for a in range(3))] = True
     assert (hits[~old] == 1).all() and (hits[old] == 0).all()
+
+
+@pytest.mark.parametrize(
+    "surface, res, floor",
+    [
+        (SPHERE, 32, 0.01),  # grows on the side the light leaves and sideways
+        (MirrorSurface("SPHERICAL", 2.0, 1.0), 64, 0.01),  # grows on the exit side only
+        (MirrorSurface("PARABOLIC", 2.0, 1.0), 48, 0.01),  # needs no growth: the layers ahead are dropped
+    ],
+)
+def test_counting_ahead_on_the_exit_side_changes_nothing(surface, res, floor):
+    """fitted_density counts the first growth step's layers on the exit side in its first pass;
+    the grid, its counts and the rounds grown are those of growing without it."""
+    from ffmg_addon.optics.grid import convergence_bounds, fitted_density
+
+    params = RayParams(ray_count=50_000, grid_resolution=res, min_density=floor)
+    records = cast_surface(surface, params=params).records
+    lo, hi = convergence_bounds(records, params.grid_padding)
+    n = density_floor(len(records), floor)
+    plain = fitted_density(records, lo, hi, params, n, ahead=False)
+    ahead = fitted_density(records, lo, hi, params, n, ahead=True)
+    assert ahead[1:] == plain[1:]
+    assert ahead[0].grid.shape == plain[0].grid.shape
+    np.testing.assert_array_equal(ahead[0].grid.lo, plain[0].grid.lo)
+    np.testing.assert_array_equal(ahead[0].counts, plain[0].counts)
