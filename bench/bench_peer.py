@@ -126,9 +126,11 @@ SECTION = "## The exact trace against a peer (`bench/bench_peer.py`)"
 
 
 def write_section(path, r) -> None:
-    """Replace (or add) this script's section at the end of a Markdown file."""
+    """Replace this script's section of a Markdown file (up to the next section), or add it at the end."""
     text = open(path).read() if os.path.exists(path) else ""
-    text = text.split(SECTION)[0].rstrip() + "\n\n" if text else ""
+    before, _, after = text.partition(SECTION)
+    rest = after[after.find("\n## ") + 1 :] if "\n## " in after else ""
+    text = before.rstrip() + "\n\n" if before.strip() else ""
     text += "\n".join(
         [
             SECTION,
@@ -148,6 +150,8 @@ def write_section(path, r) -> None:
             "",
         ]
     )
+    if rest:
+        text += "\n" + rest
     with open(path, "w") as fh:
         fh.write(text)
 
