@@ -371,14 +371,14 @@ def _grown_counts(records, grid, counts, add, include_incoming, max_memory_mb, a
     lo = grid.lo - o * grid.cell
     known, order = None, (0, 1, 2)
     if ahead is not None:
-        axis, side, beyond = ahead
+        axis, ahead_side, beyond = ahead
         layers = beyond.shape[axis] - grid.shape[axis]
-        if add[axis, side] == layers:
+        if add[axis, ahead_side] == layers:
             # That side's slab goes last, over the old ranges of the other axes: the cells counted ahead.
             order = tuple(b for b in range(3) if b != axis) + (axis,)
-            span = slice(0, layers) if side == 0 else slice(grid.shape[axis], grid.shape[axis] + layers)
-            known = (axis, side, beyond[tuple(span if b == axis else slice(None) for b in range(3))])
-    slabs = [(a, side, box) for a, side, box in _shell_slabs(grid.shape, add, order)]
+            span = slice(0, layers) if ahead_side == 0 else slice(grid.shape[axis], grid.shape[axis] + layers)
+            known = (axis, ahead_side, beyond[tuple(span if b == axis else slice(None) for b in range(3))])
+    slabs = _shell_slabs(grid.shape, add, order)
     grown = GridSpec(lo, grid.cell, tuple(int(x) for x in shape))
     if sum(known is None or (a, side) != known[:2] for a, side, _ in slabs) > WHOLE_SHELL_BOXES:
         # Each slab is a pass of its own over every ray that crosses it: past a few, one pass
