@@ -43,7 +43,7 @@ for _p in (ROOT, HERE):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
-CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "disc", "blob"]
+CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "disc", "blob"]
 # Clouds the tension foil (foil/tension.py, Python only for now) is measured on as well: it is
 # several times slower an iteration than the paper's foil, so not all of them fit the budget.
 TENSION_CLOUDS = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "blob"]
