@@ -1,4 +1,5 @@
-"""Write the shipped foil preset "Paper (Moriya 2025)" from FoilParams' defaults.
+"""Write the shipped foil preset "Paper (Moriya 2025)" from FoilParams' defaults, with the
+paper's membrane (edge springs) whatever the default membrane is.
 
     python scripts/make_presets.py
 
@@ -27,5 +28,5 @@ def preset_text(params: FoilParams) -> str:
 if __name__ == "__main__":
     os.makedirs(os.path.dirname(PRESET), exist_ok=True)
     with open(PRESET, "w", encoding="utf-8") as fh:
-        fh.write(preset_text(FoilParams()))
+        fh.write(preset_text(FoilParams(membrane="EDGE_SPRINGS")))
     print(f"wrote {os.path.relpath(PRESET, ROOT)}")

@@ -5,20 +5,23 @@
 ``start(points, params, initial=(vertices, faces))`` starts from a closed mesh of the caller's
 and ``continue_from(state, points, vertices, faces)`` goes on from an edited foil (``edited``).
 
-``tension`` (``from ffmg_addon.foil import tension``) is a second membrane model, a soap film
-remeshed as it moves; Python only for now (see its docstring and the README).
+``FoilParams.membrane`` chooses the model ``wrap`` runs: ``'EDGE_SPRINGS'``, the paper's
+(``start`` / ``step`` drive it), or ``'TENSION'``, a soap film remeshed as it moves
+(``tension``: its own ``start`` / ``iterate``; see its docstring and the README).
 """
 
 from .edited import MeshCheck, MeshRefused, check_mesh
+from .membranes import wrap
 from .mesh import FoilError
-from .params import PRESSURE_MODES, FoilParams
-from .simulate import FoilResult, FoilState, continue_from, initial_stats, start, step, wrap
+from .params import MEMBRANES, PRESSURE_MODES, FoilParams, tension_params
+from .simulate import FoilResult, FoilState, continue_from, initial_stats, start, step
 
 __all__ = [
     "FoilError",
     "FoilParams",
     "FoilResult",
     "FoilState",
+    "MEMBRANES",
     "MeshCheck",
     "MeshRefused",
     "PRESSURE_MODES",
@@ -27,5 +30,6 @@ __all__ = [
     "initial_stats",
     "start",
     "step",
+    "tension_params",
     "wrap",
 ]

@@ -6,9 +6,11 @@ Names follow the paper in snake_case; defaults are the paper's values (Moriya 20
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ..params import param
+from .tension import DIAGONAL, TensionParams
 
 PRESSURE_MODES = (
     ("NORM", "Face normal", "Pressure acts along each face's normal, p·n·A/3 per vertex"),
@@ -49,8 +51,46 @@ TIME_STEPPINGS = (
 )
 
 
+MEMBRANES = (
+    (
+        "TENSION",
+        "Tension (smooth)",
+        "A soap film: pressure against surface tension, remeshed every iteration (splits, collapses, "
+        "flips) so its triangles stay near-equilateral. Tighter and smoother than the paper's springs, "
+        "with fewer, better-shaped faces; the mesh changes every iteration. Not in the paper",
+    ),
+    (
+        "EDGE_SPRINGS",
+        "Edge springs (paper)",
+        "The paper's foil: a subdivided hull whose edges are springs, contracted by pressure, with "
+        "snapping onto the points; one mesh for every iteration",
+    ),
+)
+
+
+def _tension(name: str, **overrides):
+    """A FoilParams field for one of the tension foil's own settings, with its default, bounds
+    and description from ``TensionParams`` (declared once, there)."""
+    f = next(f for f in dataclasses.fields(TensionParams) if f.name == name)
+    meta = {**dict(f.metadata), **overrides}
+    description = meta.pop("description") + ". Tension membrane only"
+    return param(f.default, description, **meta)
+
+
 @dataclass
 class FoilParams:
+    membrane: str = param(
+        "EDGE_SPRINGS",
+        "The membrane model. The settings each uses are listed under it; the mesh, snapping, "
+        "smoothing and elasticity settings are the paper's springs' only",
+        items=MEMBRANES,
+    )
+    # The tension foil's own settings (the iteration limit, pressure ramp, mTol and the
+    # convergence tolerance are shared with the paper's foil: ``tension_params``)
+    curvature_radius: float = _tension("curvature_radius", soft_min=0.01, soft_max=0.2, precision=4)
+    edge_length: float = _tension("edge_length", soft_min=0.005, soft_max=0.05, precision=4)
+    relax: float = _tension("relax")
+    remesh_every: int = _tension("remesh_every", soft_max=10)
     # Step 2: refinement
     subdivision_level: int = param(
         3,
@@ -280,4 +320,23 @@ class FoilParams:
         min=0.0,
         max=100.0,
         soft_max=10.0,
+    )
+
+
+def tension_params(params: FoilParams) -> TensionParams:
+    """The tension foil's settings from FoilParams: its own four, and the shared ones.
+
+    mTol and the convergence tolerance are lengths in the paper's normalised cloud, whose
+    bounding-box diagonal is 2√3 (a cube cloud spans [−1, 1]³); the tension foil measures them
+    as fractions of the diagonal, so they are divided by it (the paper's 0.016 is TensionParams'
+    default max_step)."""
+    return TensionParams(
+        curvature_radius=params.curvature_radius,
+        edge_length=params.edge_length,
+        max_step=params.m_tol / DIAGONAL,
+        max_iterations=params.deformation_max_iterations,
+        tolerance=params.deformation_tolerance / DIAGONAL,
+        pressure_increment=params.pressure_increment,
+        relax=params.relax,
+        remesh_every=params.remesh_every,
     )

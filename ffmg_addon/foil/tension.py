@@ -1,10 +1,16 @@
-"""The tension foil: a soap film under pressure, remeshed as it moves (Python only, for now).
+"""The tension foil: a soap film under pressure, remeshed as it moves.
 
-``wrap(points, TensionParams())`` runs it. It is a second membrane model beside the paper's
+``wrap(points, TensionParams())`` runs it; ``foil.wrap(points, FoilParams(membrane='TENSION'))``
+runs it with the scene's settings (``params.tension_params``), and Blender's operators drive
+``start`` / ``iterate`` themselves. It is a second membrane model beside the paper's
 edge springs (``simulate.wrap``): the film's force is the pressure's volume gradient against
 surface tension's area gradient (Surface Evolver's model), so a free span between contacts is a
 spherical cap of radius R = 2γ/p (Young–Laplace) instead of a net of tension-only springs that
-crumples where it is compressed. Blender's operators still run the paper's model.
+crumples where it is compressed.
+
+``start(points, params, initial=(vertices, faces), iteration=k)`` goes on from a closed mesh
+(a stored foil's last iteration, or the user's edit of it) at iteration k, so the pressure ramp
+continues where it was; the mesh is checked against the three promises first (``edited``).
 
 Start: the convex hull of the cloud, scaled by 1% about its centroid (so every point is
 strictly inside), split to the target edge length and remeshed. Then each iteration
@@ -33,7 +39,7 @@ from scipy.spatial import cKDTree
 from ..geometry.topology import Topology
 from ..params import param
 from ..params import validate as validate_params
-from . import contact, hull_mesh, implicit, membrane, mesh, remesh, selfguard
+from . import contact, edited, hull_mesh, implicit, membrane, mesh, remesh, selfguard
 from .mesh import FoilError
 
 SKIN = 1e-6
@@ -68,8 +74,9 @@ class TensionParams:
         0.016 / DIAGONAL,
         "Largest move of a vertex in one iteration, as a fraction of the diagonal (the paper's "
         "m_tol in its normalised cloud)",
-        min=1e-6,
-        max=0.1,
+        # the bounds of the paper's m_tol (1e-6 to 1 in its normalised cloud), which maps here
+        min=1e-6 / DIAGONAL,
+        max=1.0 / DIAGONAL,
     )
     max_iterations: int = param(200, "Iterations at most", min=0, max=100000)
     tolerance: float = param(
@@ -220,19 +227,47 @@ class TensionState:
         return x * self.half + self.centre
 
 
-def start(points, params):
+def start(points, params, initial=None, iteration: int = 0):
+    """The state and work of a run: from the convex hull (``initial`` None), or from the closed
+    mesh ``initial`` = (vertices V×3, triangles F×3) in the cloud's coordinates, which must keep
+    the three promises (``edited.MeshRefused`` otherwise). ``iteration`` is the iteration the
+    state is at (the pressure ramp goes on from it)."""
     p = mesh.check_points(points)
     centre, half = normalisation(p)
     q = mesh.unique_points((p - centre) / half)
-    x, faces, _pid, flat = mesh.initial_hull(q, inflate=4.0 * SKIN * 1e3)
-    x, faces = hull_mesh.mesh_hull(x, faces, params.edge_length * DIAGONAL)
-    c = q.mean(axis=0)
-    x = c + START_SCALE * (x - c)
-    state = TensionState(x, faces.astype(np.int64), centre, half, len(p))
+    flat = False
+    if initial is None:
+        x, faces, _pid, flat = mesh.initial_hull(q, inflate=4.0 * SKIN * 1e3)
+        x, faces = hull_mesh.mesh_hull(x, faces, params.edge_length * DIAGONAL)
+        c = q.mean(axis=0)
+        x = c + START_SCALE * (x - c)
+    else:
+        v, faces = _initial_mesh(initial, p)
+        x = (v - centre) / half
+    state = TensionState(x, np.asarray(faces, dtype=np.int64), centre, half, len(p))
+    state.iteration = int(iteration)
+    inc = params.pressure_increment
+    state.ramp = 0.0 if state.iteration == 0 else 1.0 if inc <= 0 else min(1.0, state.iteration * inc)
     work = Work(q, x, state.faces, params)
     if flat:
         state.warnings.append("The cloud is flat or nearly flat: it is wrapped as a thin closed slab")
     return state, work, q
+
+
+def _initial_mesh(initial, p):
+    """A caller's closed mesh as (vertices, outward triangles), checked against the cloud p."""
+    try:
+        v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(initial[1], dtype=np.int64).reshape(-1, 3)
+    except (TypeError, ValueError, IndexError) as exc:
+        raise FoilError(f"The start mesh must be (vertices V×3, triangles F×3) ({exc})") from None
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise FoilError("The start mesh's triangles name vertices it does not have")
+    v, f = edited.compact(v, f) if len(f) else (v, f)
+    if len(f) and np.isfinite(v).all():
+        f = edited.outward(v, f)
+    edited.require(v, f, p, "the start mesh")
+    return v, f
 
 
 def _apply(state, work, change):
@@ -360,11 +395,18 @@ def _stats(state, work, max_disp):
     # the largest distance of a vertex to the cloud: a lower bound of the surface's, cheap
     # enough for every iteration (the exact surface-to-cloud distance is in geometry)
     far, _ = work.tree.query(x)
+    e = work.topo.edges
+    length = np.sqrt(np.einsum("ij,ij->i", x[e[:, 1]] - x[e[:, 0]], x[e[:, 1]] - x[e[:, 0]]))
+    far_max = float(far.max()) * s
     return {
         "volume": float(np.einsum("ij,ij->", frame.a, frame.cross) / 6.0) * s**3,
         "area": float(frame.area.sum()) * s**2,
         "max_displacement": max_disp * s,
-        "max_vertex_distance": float(far.max()) * s,
+        "max_vertex_distance": far_max,
+        # the names the paper's foil records (Blender keys them as curves): the same lower bound,
+        # and each vertex's shortest edge averaged
+        "max_point_distance": far_max,
+        "mean_nn_distance": float(work.topo.vertex_edge_min(length).mean()) * s,
         "min_angle": float(np.degrees(frame.min_angles().min())),
         "n_vertices": len(x),
         "n_faces": len(f),
@@ -383,20 +425,29 @@ class TensionResult:
     stopped: bool = False  # the callback asked to stop
 
 
-def wrap(points, params: TensionParams | None = None, on_iteration: Callable | None = None) -> TensionResult:
+def wrap(
+    points,
+    params: TensionParams | None = None,
+    on_iteration: Callable | None = None,
+    initial=None,
+    iteration: int = 0,
+) -> TensionResult:
     """Wrap a point cloud with the tension foil.
 
     on_iteration(k, vertices, faces, stats) is called for k = 0 (the meshed hull) and after
     every iteration, vertices in the cloud's coordinates (the faces change as the foil is
     remeshed); returning False stops the run cleanly. Every state it is shown encloses every
-    point, is a closed oriented 2-manifold and does not intersect itself."""
+    point, is a closed oriented 2-manifold and does not intersect itself. ``initial`` and
+    ``iteration``: as in ``start`` (then the first call is for k = ``iteration``)."""
     params = TensionParams() if params is None else params
     problems = validate_params(params)
     if problems:
         raise FoilError("Invalid foil settings: " + "; ".join(problems))
-    state, work, _q = start(points, params)
+    state, work, _q = start(points, params, initial, iteration)
     rows = [_stats(state, work, 0.0)]
-    stopped = on_iteration is not None and on_iteration(0, state.to_cloud(), state.faces, rows[0]) is False
+    stopped = (
+        on_iteration is not None and on_iteration(state.iteration, state.to_cloud(), state.faces, rows[0]) is False
+    )
     while not stopped and not state.converged and state.iteration < params.max_iterations:
         rows.append(iterate(state, work, params))
         if on_iteration is not None and on_iteration(state.iteration, state.to_cloud(), state.faces, rows[-1]) is False:

@@ -37,4 +37,5 @@ def test_shipped_paper_preset_sets_every_foil_field_to_its_default():
         lhs, rhs = line.split("=", 1)
         values[lhs.strip().rsplit(".", 1)[-1]] = eval(rhs.strip())  # literals written by make_presets.py
     expected = {f.name: f.default for f in dataclasses.fields(FoilParams)}
+    expected["membrane"] = "EDGE_SPRINGS"  # the paper's model, whatever the default membrane
     assert values == expected

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, Delaunay
 
-from ffmg_addon.foil import FoilError, mesh, tension
+from ffmg_addon.foil import FoilError, MeshRefused, mesh, tension
 from ffmg_addon.foil.hull_mesh import mesh_hull
 from ffmg_addon.foil.membrane import FaceFrame, forces
 from ffmg_addon.geometry import (
@@ -165,3 +165,81 @@ def test_absurd_settings_are_refused():
         tension.wrap(points, tension.TensionParams(edge_length=-1.0))
     with pytest.raises(FoilError, match="curvature_radius"):
         tension.wrap(points, tension.TensionParams(curvature_radius=float("nan")))
+
+
+# --------------------------------------------------------------------------- FoilParams(membrane='TENSION')
+
+
+def test_the_papers_mtol_and_tolerance_are_the_tension_foils_defaults():
+    """The paper's mTol (0.016) and tolerance (1e-5) are lengths in its cloud normalised to
+    [−1, 1]³, whose diagonal is 2√3; the tension foil measures the same lengths as fractions of
+    the diagonal. So FoilParams' defaults map onto TensionParams' defaults exactly."""
+    from ffmg_addon.foil import FoilParams, tension_params
+
+    got = tension_params(FoilParams(membrane="TENSION"))
+    want = tension.TensionParams()
+    assert got.max_step == pytest.approx(0.016 / (2 * np.sqrt(3))) == pytest.approx(want.max_step)
+    assert got.tolerance == pytest.approx(1e-5 / (2 * np.sqrt(3)))
+    assert (got.max_iterations, got.pressure_increment) == (200, 0.03)
+    for name in ("curvature_radius", "edge_length", "relax", "remesh_every", "tolerance"):
+        assert getattr(got, name) == pytest.approx(getattr(want, name)), name
+    custom = tension_params(FoilParams(membrane="TENSION", m_tol=0.008, deformation_max_iterations=7, relax=0.2))
+    assert custom.max_step == pytest.approx(0.5 * want.max_step) and custom.max_iterations == 7 and custom.relax == 0.2
+
+
+def test_foil_wrap_with_the_tension_membrane_keeps_the_contract(bench_clouds):
+    """``foil.wrap(points, FoilParams(membrane='TENSION'))``: .vertices/.faces/.iterations, and
+    on_iteration(k, vertices, stats) for k = 0.. with that iteration's triangles in stats['faces'];
+    each state keeps the promises (checked here independently), and it is the tension foil's run."""
+    from ffmg_addon.foil import FoilParams, tension_params, wrap
+
+    points = bench_clouds.CLOUDS["blob"](300, 3)
+    params = FoilParams(membrane="TENSION", edge_length=1 / 25, deformation_max_iterations=6)
+    seen = {}
+
+    def on_iteration(k, vertices, stats):
+        seen[k] = (np.array(vertices), np.array(stats["faces"]))
+        _promises(points, vertices, stats["faces"])
+        assert stats["n_faces"] == len(stats["faces"])
+
+    res = wrap(points, params, on_iteration=on_iteration)
+    assert sorted(seen) == list(range(7)) and res.iterations == 6
+    np.testing.assert_array_equal(seen[6][0], res.vertices)
+    np.testing.assert_array_equal(seen[6][1], res.faces)
+    assert len({len(f) for _, f in seen.values()}) > 1  # remeshed: the topology changes
+    direct = tension.wrap(points, tension_params(params))
+    np.testing.assert_array_equal(direct.vertices, res.vertices)
+    # the paper's model is still there, and still the default of wrap's other path
+    paper = wrap(points, FoilParams(membrane="EDGE_SPRINGS", subdivision_level=1, deformation_max_iterations=2))
+    assert paper.iterations == 2 and hasattr(paper, "state")
+
+
+def test_a_run_goes_on_from_a_stored_mesh_at_its_iteration(bench_clouds):
+    """start(initial=(vertices, faces), iteration=k): the pressure ramp is where k left it, and
+    the run goes on from that mesh, keeping the promises; a mesh that leaves a point outside is
+    refused before anything runs."""
+    points = bench_clouds.CLOUDS["blob"](300, 4)
+    params = tension.TensionParams(edge_length=1 / 25, max_iterations=8)
+    first = tension.wrap(points, dataclass_replace(params, max_iterations=5))
+    seen = []
+
+    def check(k, v, f, stats):
+        seen.append((k, stats["ramp"]))
+        _promises(points, v, f)
+
+    res = tension.wrap(points, params, check, initial=(first.vertices, first.faces), iteration=5)
+    assert [k for k, _ in seen] == [5, 6, 7, 8] and res.iterations == 8
+    assert [r for _, r in seen] == pytest.approx([0.15, 0.18, 0.21, 0.24])
+    assert not np.array_equal(res.vertices, first.vertices)  # it moved on
+    # iteration 5 of the continued run is the stored mesh itself (its area as the first run had it)
+    again = tension.wrap(points, dataclass_replace(params, max_iterations=0), initial=(first.vertices, first.faces))
+    assert again.history["area"][0] == pytest.approx(first.history["area"][-1], rel=1e-12)
+    shrunk = first.vertices.mean(axis=0) + 0.5 * (first.vertices - first.vertices.mean(axis=0))
+    with pytest.raises(MeshRefused, match="outside"):
+        tension.start(points, params, initial=(shrunk, first.faces), iteration=5)
+
+
+def dataclass_replace(params, **changes):
+    import dataclasses
+
+    return dataclasses.replace(params, **changes)

@@ -1,6 +1,11 @@
 import bpy
 scene = bpy.context.scene
 
+scene.ffmg.membrane = 'EDGE_SPRINGS'
+scene.ffmg.curvature_radius = 0.05
+scene.ffmg.edge_length = 0.014285714285714285
+scene.ffmg.relax = 0.5
+scene.ffmg.remesh_every = 1
 scene.ffmg.subdivision_level = 3
 scene.ffmg.target_edge_length = 0.0
 scene.ffmg.refinement_factor = 2.0
