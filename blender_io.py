@@ -106,6 +106,25 @@ def shape_key_mesh(obj: bpy.types.Object, key_index: int, recalc_normals: bool =
     return triangles_through_bmesh(bm, ngons, recalc_normals)
 
 
+def mesh_triangles(obj: bpy.types.Object, recalc_normals: bool = False):
+    """(vertices V×3, triangles F×3) of the object's own mesh (object space, no modifiers), its
+    quads and n-gons triangulated through bmesh; in Edit Mode the edit as it stands. A mesh of
+    triangles only is read straight from the loops (see ``shape_key_mesh``)."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+    mesh = obj.data
+    sizes = polygon_sizes(mesh)
+    if (sizes == 3).all() and not recalc_normals:
+        loops = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.loops.foreach_get("vertex_index", loops)
+        return vertices_of(mesh), loops.reshape(-1, 3).astype(np.int64)
+    bm = bmesh.new()
+    bm.from_mesh(mesh)
+    bm.faces.ensure_lookup_table()
+    ngons = None if recalc_normals else [bm.faces[int(i)] for i in np.flatnonzero(sizes > 3)]
+    return triangles_through_bmesh(bm, ngons, recalc_normals)
+
+
 def closed_mesh_world(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
     """The evaluated object (modifiers and shape keys applied) in world space, triangulated."""
     if obj.mode == "EDIT":

@@ -33,7 +33,16 @@ from ..ffmg_addon.geometry import crossing_face_pairs, enclosed, is_consistently
 from ..ffmg_addon.history import stitch_history, stitch_tests
 from ..settings import foil_params
 from . import compat, frames
-from .store import CLOUD_KEY, HISTORY_FIELDS, TEST_FIELDS, FoilRecord, empty_births, empty_tests, is_foil
+from .store import (
+    CLOUD_KEY,
+    HISTORY_FIELDS,
+    TEST_FIELDS,
+    FoilRecord,
+    TensionRecord,
+    empty_births,
+    empty_tests,
+    is_foil,
+)
 
 # A modal tick computes iterations for about this long before returning to Blender, so Esc is
 # answered within about this long plus one redraw.
@@ -395,6 +404,7 @@ class _FoilModal:
         return {"RUNNING_MODAL"}
 
     _preview_obj = None
+    _preview_faces = None
 
     def _preview(self, context):
         """Show the running foil in the foil's translucent blue (an object removed when the run ends;
@@ -402,10 +412,13 @@ class _FoilModal:
         state = self._run.state
         x = state.to_cloud().astype(np.float32)
         obj = self._preview_obj
-        if obj is not None and obj.name in bpy.data.objects and len(obj.data.vertices) == len(x):
+        alive = obj is not None and obj.name in bpy.data.objects
+        if alive and state.faces is self._preview_faces and len(obj.data.vertices) == len(x):
             obj.data.vertices.foreach_set("co", x.ravel())
             obj.data.update()
             return
+        # new triangles (the tension foil remeshes every iteration, the paper's splits edges): a new mesh
+        self._preview_faces = state.faces
         mesh = mesh_from_arrays(PREVIEW_NAME, x, state.faces)
         mesh.materials.append(foil_material())
         if obj is None or obj.name not in bpy.data.objects:
@@ -414,7 +427,7 @@ class _FoilModal:
             obj.hide_select = True
             (getattr(context, "collection", None) or context.scene.collection).objects.link(obj)
             self._preview_obj = obj
-        else:  # contact refinement added vertices
+        else:  # contact refinement added vertices, or the tension foil was remeshed
             old = obj.data
             obj.data = mesh
             bpy.data.meshes.remove(old)
@@ -520,7 +533,12 @@ class FFMG_OT_run_foil(_FoilModal, bpy.types.Operator):
     )
 
     def _prepare(self, context):
-        return FoilRun.begin(context.scene, context.active_object, test_vertices=self.test_vertices)
+        scene = context.scene
+        if scene.ffmg.membrane == "TENSION":  # the tension foil records no test vertices
+            from .tension_run import TensionRun
+
+            return TensionRun.begin(scene, context.active_object)
+        return FoilRun.begin(scene, context.active_object, test_vertices=self.test_vertices)
 
 
 class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
@@ -547,6 +565,8 @@ class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
             raise FoilError("The active object is not a foil made by FFMG: run the foil first")
         if foil.mode not in ("OBJECT", "EDIT"):
             raise FoilError(f"Leave {foil.mode.replace('_', ' ').title()} Mode before stepping the foil")
+        if isinstance(FoilRecord.load(foil), TensionRecord):  # a tension foil goes on as one
+            return self._prepare_tension(context, foil)
         last = frames.frame_count(foil) - 1
         if foil.mode == "EDIT" and foil.active_shape_key_index != last:
             frame = FoilRecord.load(foil).frame_start + last
@@ -565,6 +585,16 @@ class FFMG_OT_step_foil(_FoilModal, bpy.types.Operator):
                 tv = np.flatnonzero(sel)
         run = FoilRun.resume(foil, foil_params(context.scene), self.iterations, tv)
         if foil.mode == "EDIT":  # accepted: the edit is written back, and the frames go on in Object Mode
+            bpy.ops.object.mode_set(mode="OBJECT")
+        return run
+
+    def _prepare_tension(self, context, foil):
+        """A tension foil's own mesh is its last iteration (its earlier ones are other meshes), so
+        an edit in Edit Mode is always of the last iteration."""
+        from .tension_run import TensionRun
+
+        run = TensionRun.resume(foil, foil_params(context.scene), self.iterations)
+        if foil.mode == "EDIT":
             bpy.ops.object.mode_set(mode="OBJECT")
         return run
 

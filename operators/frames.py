@@ -125,7 +125,11 @@ def key_name(k: int) -> str:
 
 
 def frame_count(obj) -> int:
-    """Number of keyed iterations (key blocks) on the foil."""
+    """Number of keyed iterations on the foil (key blocks; a tension foil's iteration meshes)."""
+    from . import iterations
+
+    if iterations.is_remeshed(obj):
+        return iterations.count(obj)
     keys = obj.data.shape_keys
     return len(keys.key_blocks) if keys is not None else 0
 
@@ -173,5 +177,10 @@ def key_history(obj, history: dict, frame_start: int) -> None:
 
 
 def iteration_positions(obj, k: int) -> np.ndarray:
-    """The stored positions of iteration k (object space, float32)."""
+    """The stored positions of iteration k (object space, float32); a tension foil's are its
+    iteration k's mesh's vertices (its own topology)."""
+    from . import iterations
+
+    if iterations.is_remeshed(obj):
+        return iterations.iteration_mesh(obj, k)[0].astype(np.float32)
     return compat.shape_key_positions(obj.data.shape_keys.key_blocks[k])

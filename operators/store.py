@@ -16,6 +16,12 @@ Layout of ``obj["_ffmg"]``:
 * ``births``: for the vertices the core added during the contraction (after the refined hull's
   ``v0``), their parent edge (``parents``, B×2) and the iteration that added them (``born``);
 * ``frame_start``: the frame of iteration 0.
+
+A tension foil (``membrane`` = ``"TENSION"`` in the group) stores ``TensionRecord``'s layout
+instead: its last iteration's mesh in the normalised cloud (float64, so a step goes on from the
+exact state, not from Blender's float32 copy), the iteration, whether it converged and its
+warnings, beside the same ``cloud``, ``history`` and ``frame_start``; its iterations' meshes are
+Blender data (``iterations``). ``FoilRecord.load`` returns whichever the foil holds.
 """
 
 from __future__ import annotations
@@ -115,11 +121,15 @@ class FoilRecord:
             "frame_start": int(self.frame_start),
         }
 
+    membrane = "EDGE_SPRINGS"
+
     @classmethod
-    def load(cls, obj) -> FoilRecord | None:
+    def load(cls, obj) -> FoilRecord | TensionRecord | None:
         data = obj.get(KEY) if obj is not None else None
         if data is None:
             return None
+        if data.get("membrane") == "TENSION":
+            return TensionRecord.load(obj)
         state = FoilState.from_dict(_read_group(data["state"]))
         cloud = _read_group(data["cloud"])["points"].astype(np.float64)
         history = {k: np.asarray(v, dtype=np.float64) for k, v in _read_group(data["history"]).items()}
@@ -145,3 +155,95 @@ def empty_tests() -> dict:
     for name in TEST_FIELDS:
         out[name] = np.zeros((0, 3))
     return out
+
+
+# The history of a tension foil: what its iterations report (no snapped vertices, no time step).
+TENSION_HISTORY_FIELDS = (
+    "volume",
+    "area",
+    "min_angle",
+    "max_point_distance",
+    "mean_nn_distance",
+    "max_displacement",
+    "n_vertices",
+    "n_faces",
+    "ramp",
+)
+
+
+class TensionStored:
+    """What a stored tension foil's run needs to go on: its last mesh (normalised cloud, as the
+    core's ``TensionState`` holds it), iteration, convergence and warnings."""
+
+    def __init__(self, vertices, faces, centre, half, iteration: int, converged: bool, warnings):
+        self.vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.half = np.asarray(half, dtype=np.float64)
+        self.iteration = int(iteration)
+        self.converged = bool(converged)
+        self.warnings = list(warnings)
+
+    @classmethod
+    def of(cls, state) -> TensionStored:
+        return cls(
+            state.vertices, state.faces, state.centre, state.half, state.iteration, state.converged, state.warnings
+        )
+
+    def to_cloud(self) -> np.ndarray:
+        return self.vertices * self.half + self.centre
+
+
+class TensionRecord:
+    """A tension foil's stored run (see the module's docstring)."""
+
+    membrane = "TENSION"
+
+    def __init__(self, state: TensionStored, cloud: np.ndarray, history: dict, frame_start: int):
+        self.state = state
+        self.cloud = cloud
+        self.history = history
+        self.frame_start = frame_start
+        self.tests = empty_tests()  # the tension foil records no test points
+        self.births = empty_births()
+
+    @property
+    def iterations(self) -> int:
+        return self.state.iteration
+
+    def save(self, obj) -> None:
+        s = self.state
+        obj[KEY] = {
+            "membrane": "TENSION",
+            "state": _write_group(
+                {
+                    "vertices": s.vertices,
+                    "faces": s.faces,
+                    "centre": s.centre,
+                    "half": s.half,
+                    "iteration": s.iteration,
+                    "converged": int(s.converged),
+                    "warnings": list(s.warnings),
+                }
+            ),
+            "cloud": _write_group({"points": self.cloud}),
+            "history": _write_group(self.history),
+            "frame_start": int(self.frame_start),
+        }
+
+    @classmethod
+    def load(cls, obj) -> TensionRecord:
+        data = obj[KEY]
+        d = _read_group(data["state"])
+        state = TensionStored(
+            d["vertices"],
+            d["faces"],
+            d["centre"],
+            d["half"],
+            int(d["iteration"]),
+            bool(d["converged"]),
+            d.get("warnings", []),
+        )
+        cloud = _read_group(data["cloud"])["points"].astype(np.float64)
+        history = {k: np.asarray(v, dtype=np.float64) for k, v in _read_group(data["history"]).items()}
+        return cls(state, cloud, history, int(data["frame_start"]))

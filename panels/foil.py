@@ -6,32 +6,70 @@ import bpy
 
 from .common import FFMGPanel, draw_operator, draw_props, split_layout
 
-# The groups follow the paper's Results section ("Simulation Setup").
+# The groups follow the paper's Results section ("Simulation Setup"). Each group lists, per
+# membrane, the settings that membrane reads; a group with none for the chosen membrane is not
+# shown (the tension foil has no subdivision, snapping, smoothing or springs).
+SPRINGS, TENSION = "EDGE_SPRINGS", "TENSION"
 PARAMETER_GROUPS = (
+    ("Tension", "FFMG_PT_foil_tension", {TENSION: ("curvature_radius", "edge_length", "relax", "remesh_every")}),
     (
         "Mesh",
         "FFMG_PT_foil_mesh",
-        ("subdivision_level", "target_edge_length", "refinement_factor", "refine_contact", "refine_max_factor"),
+        {
+            SPRINGS: (
+                "subdivision_level",
+                "target_edge_length",
+                "refinement_factor",
+                "refine_contact",
+                "refine_max_factor",
+            )
+        },
     ),
-    ("Guard", "FFMG_PT_foil_guard", ("guard", "test_vertex_count")),
+    ("Guard", "FFMG_PT_foil_guard", {SPRINGS: ("guard", "test_vertex_count")}),
     (
         "Pressure",
         "FFMG_PT_foil_pressure",
-        ("pr_in", "pr_out", "pressure_scaling_factor", "pressure_mode", "pressure_increment"),
+        {
+            SPRINGS: ("pr_in", "pr_out", "pressure_scaling_factor", "pressure_mode", "pressure_increment"),
+            TENSION: ("pressure_increment",),
+        },
     ),
-    ("Snapping", "FFMG_PT_foil_snapping", ("apply_snapping", "snapping_tolerance", "max_nn_snapping_iterations")),
+    (
+        "Snapping",
+        "FFMG_PT_foil_snapping",
+        {SPRINGS: ("apply_snapping", "snapping_tolerance", "max_nn_snapping_iterations")},
+    ),
     (
         "Convergence",
         "FFMG_PT_foil_convergence",
-        ("deformation_tolerance", "m_tol", "deformation_max_iterations", "dt", "time_stepping", "adaptive_time_step"),
+        {
+            SPRINGS: (
+                "deformation_tolerance",
+                "m_tol",
+                "deformation_max_iterations",
+                "dt",
+                "time_stepping",
+                "adaptive_time_step",
+            ),
+            TENSION: ("deformation_tolerance", "m_tol", "deformation_max_iterations"),
+        },
     ),
-    ("Smoothing and Damping", "FFMG_PT_foil_smoothing", ("smoothing_iterations", "smoothing_tol", "damping_factor")),
+    (
+        "Smoothing and Damping",
+        "FFMG_PT_foil_smoothing",
+        {SPRINGS: ("smoothing_iterations", "smoothing_tol", "damping_factor")},
+    ),
     (
         "Elasticity",
         "FFMG_PT_foil_elasticity",
-        ("stiffness", "strain_factor", "max_strain", "tension_only", "distance_factor_strength"),
+        {SPRINGS: ("stiffness", "strain_factor", "max_strain", "tension_only", "distance_factor_strength")},
     ),
 )
+
+
+def shown_settings(membrane: str, names_by_membrane: dict) -> tuple:
+    """The settings of a group that the membrane reads (the paper's springs for any other value)."""
+    return names_by_membrane.get(TENSION if membrane == TENSION else SPRINGS, ())
 
 
 class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
@@ -48,6 +86,7 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         col = layout.column(align=True)
+        col.prop(context.scene.ffmg, "membrane", text="")
         draw_operator(col, "ffmg.run_foil", icon="MOD_SHRINKWRAP")
         col.prop(context.scene.ffmg, "start_object", icon="MESH_UVSPHERE")  # empty: the convex hull
         obj = context.active_object
@@ -66,6 +105,8 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
             col = box.column(align=True)
             state = "converged" if obj.get("ffmg_converged") else "not converged"
             col.label(text=f"Iterations: {obj['ffmg_iterations']} ({state})")
+            # a tension foil's iterations are meshes of their own (operators/iterations.py)
+            col.label(text="Tension foil" if "ffmg_iterations_collection" in obj else "Edge-spring foil (paper)")
             cloud = obj.get("ffmg_cloud")
             if cloud is not None:
                 col.label(text=cloud.name, icon="POINTCLOUD_DATA")  # the cloud it wraps
@@ -81,8 +122,12 @@ class FFMG_PT_foil(FFMGPanel, bpy.types.Panel):
 
 
 def _group_panel(label, idname, names, order):
+    @classmethod
+    def poll(cls, context):
+        return bool(shown_settings(context.scene.ffmg.membrane, names))
+
     def draw(self, context):
-        draw_props(split_layout(self.layout), context.scene.ffmg, names)
+        draw_props(split_layout(self.layout), context.scene.ffmg, shown_settings(context.scene.ffmg.membrane, names))
 
     return type(
         idname,
@@ -93,6 +138,7 @@ def _group_panel(label, idname, names, order):
             "bl_parent_id": "FFMG_PT_foil",
             "bl_order": order,
             "bl_options": {"DEFAULT_CLOSED"},
+            "poll": poll,
             "draw": draw,
             "__module__": __name__,
         },

@@ -227,11 +227,11 @@ class TensionState:
         return x * self.half + self.centre
 
 
-def start(points, params, initial=None, iteration: int = 0):
+def start(points, params, initial=None, iteration: int = 0, what: str = "the start mesh"):
     """The state and work of a run: from the convex hull (``initial`` None), or from the closed
     mesh ``initial`` = (vertices V×3, triangles F×3) in the cloud's coordinates, which must keep
     the three promises (``edited.MeshRefused`` otherwise). ``iteration`` is the iteration the
-    state is at (the pressure ramp goes on from it)."""
+    state is at (the pressure ramp goes on from it); ``what`` names the mesh in a refusal."""
     p = mesh.check_points(points)
     centre, half = normalisation(p)
     q = mesh.unique_points((p - centre) / half)
@@ -242,7 +242,7 @@ def start(points, params, initial=None, iteration: int = 0):
         c = q.mean(axis=0)
         x = c + START_SCALE * (x - c)
     else:
-        v, faces = _initial_mesh(initial, p)
+        v, faces = _initial_mesh(initial, p, what)
         x = (v - centre) / half
     state = TensionState(x, np.asarray(faces, dtype=np.int64), centre, half, len(p))
     state.iteration = int(iteration)
@@ -254,7 +254,7 @@ def start(points, params, initial=None, iteration: int = 0):
     return state, work, q
 
 
-def _initial_mesh(initial, p):
+def _initial_mesh(initial, p, what):
     """A caller's closed mesh as (vertices, outward triangles), checked against the cloud p."""
     try:
         v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
@@ -266,7 +266,7 @@ def _initial_mesh(initial, p):
     v, f = edited.compact(v, f) if len(f) else (v, f)
     if len(f) and np.isfinite(v).all():
         f = edited.outward(v, f)
-    edited.require(v, f, p, "the start mesh")
+    edited.require(v, f, p, what)
     return v, f
 
 
@@ -387,6 +387,11 @@ def iterate(state, work, params):
     return _stats(state, work, max_disp)
 
 
+def initial_stats(state, work) -> dict:
+    """The history entry of a state before it moves (iteration 0, or a run's starting mesh)."""
+    return _stats(state, work, 0.0)
+
+
 def _stats(state, work, max_disp):
     x = state.vertices
     f = work.topo.faces
@@ -464,4 +469,4 @@ def wrap(
     )
 
 
-__all__ = ["TensionParams", "TensionResult", "iterate", "start", "wrap"]
+__all__ = ["TensionParams", "TensionResult", "initial_stats", "iterate", "start", "wrap"]
