@@ -13,6 +13,7 @@ import numpy as np
 
 from ..blender_io import frame_selected, triangles_of, world_vertices
 from ..ffmg_addon.geometry import mean_gaussian_curvature, validate_surface
+from . import iterations
 from .store import CLOUD_KEY, FoilRecord
 
 CURVATURE_ATTRIBUTE = "ffmg_curvature"
@@ -52,10 +53,22 @@ def write_curvature(mesh, h: np.ndarray) -> None:
     mesh.update()
 
 
+def _shown_mesh(context, foil):
+    """The mesh the foil shows at the current frame: the shape-keyed foil's own (the frame's
+    shape on its one topology), a tension foil's iteration of that frame (``iterations``)."""
+    if not iterations.is_remeshed(foil):
+        return foil.data
+    record = FoilRecord.load(foil)
+    n = iterations.count(foil)
+    k = min(max(context.scene.frame_current - record.frame_start, 0), n - 1)
+    return iterations.objects(foil)[k].data
+
+
 def validate(context, foil) -> dict:
     depsgraph = context.evaluated_depsgraph_get()
     vertices = world_vertices(foil, depsgraph)
-    faces = triangles_of(foil.data)
+    shown = _shown_mesh(context, foil)
+    faces = triangles_of(shown)
     points = cloud_points(foil)
     if points is None or len(points) == 0:
         raise ValueError(f"'{foil.name}' remembers no cloud: set its '{CLOUD_KEY}' property to the cloud object")
@@ -64,7 +77,11 @@ def validate(context, foil) -> dict:
     scale = float(np.abs(np.concatenate([vertices, points])).max())
     rep = validate_surface(vertices, faces, points, on_surface_tol=FLOAT32_TOL * max(scale, 1e-30))
     h, _ = mean_gaussian_curvature(vertices, faces)
-    write_curvature(foil.data, h)
+    # on the frame's mesh: a tension foil's iteration mesh carries it through Realize Instances
+    # into what the viewport draws; its last iteration is also the foil's own mesh
+    write_curvature(shown, h)
+    if shown is not foil.data and len(foil.data.vertices) == len(h) and shown == iterations.objects(foil)[-1].data:
+        write_curvature(foil.data, h)
     rep["concave_fraction"] = float((h < 0).mean()) if len(h) else 0.0
     rep["frame"] = context.scene.frame_current
     foil["ffmg_enclosed_fraction"] = rep["enclosed_fraction"]

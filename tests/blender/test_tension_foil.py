@@ -367,3 +367,91 @@ def test_the_panel_shows_the_chosen_membranes_settings(extension, clean_scene):
     fields = {f.name: f for f in dataclasses.fields(extension.core("foil").FoilParams)}
     for name in ("membrane", "curvature_radius", "edge_length", "relax", "remesh_every"):
         assert rna[name].description == fields[name].metadata["description"]
+
+
+def test_validate_foil_checks_the_frames_iteration(extension, run):
+    """Validate Foil reads the mesh the frame shows (not the last iteration's topology), and its
+    curvature colours are on that iteration's mesh, so the viewport shows them."""
+    scene, _, foil, points = run
+    iterations = _ops(extension, "iterations")
+    for k in (2, ITERATIONS):
+        scene.frame_set(5 + k)
+        assert bpy.ops.ffmg.validate_foil() == {"FINISHED"}
+        v, f = _evaluated(foil)
+        assert foil["ffmg_enclosed_fraction"] == 1.0 and (_winding(v, f, points) > 0.5).all()
+        assert foil["ffmg_self_intersections"] == 0 and foil["ffmg_closed_manifold"] and _closed_oriented(f)
+        mesh = iterations.objects(foil)[k].data
+        colours = mesh.color_attributes.get("ffmg_curvature")
+        assert colours is not None and len(colours.data) == len(v)
+    assert "ffmg_curvature" in foil.data.color_attributes  # the last iteration is the foil's own mesh
+
+
+def test_undo_and_redo_a_tension_run(extension, clean_scene):
+    """Undo removes the foil with its iterations, collection and node group; redo brings them
+    back, playing back."""
+    wm = bpy.context.window_manager
+    if not wm.windows:
+        pytest.skip("no window: Blender's undo needs one")
+    window = wm.windows[0]
+    scene = clean_scene
+    _settings(scene, iterations=3)
+    cloud = _cloud(scene, _blob(seed=2))
+    points = _world(cloud)
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        assert bpy.ops.ed.undo_push(message="cloud") == {"FINISHED"}
+    before = (set(bpy.data.objects.keys()), len(bpy.data.collections), len(bpy.data.node_groups))
+    assert bpy.ops.ffmg.run_foil("EXEC_DEFAULT", True) == {"FINISHED"}
+    name = bpy.context.active_object.name
+    assert len(bpy.data.objects) == len(before[0]) + 1 + 4  # the foil and its four iterations
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        assert bpy.ops.ed.undo() == {"FINISHED"}
+    assert (set(bpy.data.objects.keys()), len(bpy.data.collections), len(bpy.data.node_groups)) == before
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        assert bpy.ops.ed.redo() == {"FINISHED"}
+    foil = bpy.data.objects[name]
+    captured = _core_run(extension, bpy.context.scene, points, iterations=3)
+    _check_frames(bpy.context.scene, foil, captured, bpy.context.scene.frame_start, points)
+
+
+def test_step_from_edit_mode_with_quads_goes_on_from_the_triangulated_edit(extension, run):
+    """In Edit Mode the foil's own mesh (the last iteration) is edited: subdivided faces (quads)
+    are triangulated, the edit becomes iteration K's frame, and the run goes on from it."""
+    import bmesh
+
+    scene, _, foil, points = run
+    bpy.context.view_layer.objects.active = foil
+    bpy.ops.object.mode_set(mode="EDIT")
+    bm = bmesh.from_edit_mesh(foil.data)
+    edges = {e for f in bm.faces if f.index % 5 == 0 for e in f.edges}
+    bmesh.ops.subdivide_edges(bm, edges=list(edges), cuts=1, use_grid_fill=True)
+    bmesh.update_edit_mesh(foil.data)
+    n_edit = len(bm.verts)
+    assert bpy.ops.ffmg.step_foil(iterations=2) == {"FINISHED"}
+    assert foil.mode == "OBJECT" and foil["ffmg_iterations"] == ITERATIONS + 2
+    scene.frame_set(5 + ITERATIONS)
+    v, f = _evaluated(foil)
+    assert len(v) == n_edit and _closed_oriented(f)  # the edit, in triangles
+    for k in (ITERATIONS, ITERATIONS + 1, ITERATIONS + 2):
+        scene.frame_set(5 + k)
+        v, f = _evaluated(foil)
+        assert _closed_oriented(f) and (_winding(v, f, points) > 0.5).all(), k
+
+
+def test_run_foil_starts_from_a_start_mesh(extension, clean_scene):
+    scene = clean_scene
+    _settings(scene, iterations=3)
+    points = _blob(seed=4) + [1.0, -2.0, 0.5]
+    cloud = _cloud(scene, points)
+    c = points.mean(axis=0)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.05 * np.linalg.norm(points - c, axis=1).max(), location=c)
+    sphere = bpy.context.active_object
+    scene.ffmg.start_object = sphere
+    bpy.context.view_layer.objects.active = cloud
+    assert bpy.ops.ffmg.run_foil() == {"FINISHED"}
+    foil = bpy.context.active_object
+    scene.frame_set(scene.frame_start)
+    v, f = _evaluated(foil)
+    np.testing.assert_allclose(v, _world(sphere), atol=1e-5)  # iteration 0 is the sphere
+    scene.frame_set(scene.frame_start + 3)
+    v, f = _evaluated(foil)
+    assert _closed_oriented(f) and (_winding(v, f, points) > 0.5).all()
