@@ -1,9 +1,10 @@
 """The main job, headless: the paper's whole experiment, written to out/.
 
-    python scripts/demo.py --out out [--quick]
+    python scripts/demo.py --out out [--quick] [--paper]
 
 A spherical mirror, collimated on-axis light, the focal body at the paper's 1% floor, FFMG
-with the paper's parameters; then out/ holds the .blend, the MP4 of the contraction, three
+with the default settings (the tension foil; ``--paper``: the paper's edge-spring foil, all its
+parameters the paper's); then out/ holds the .blend, the MP4 of the contraction, three
 stills from it, PNG figures matching the paper's, the ray records and summary.json (optics
 numbers, the wrap's guarantees, timings). One line per stage and a progress bar while the video
 renders; Blender's own output (a line or two per rendered frame, and its EGL probing) goes to
@@ -124,23 +125,20 @@ def frame_progress(stages, label, render_module):
 
 
 def world_positions(obj, depsgraph):
+    """(vertices in world space, triangles) of the foil as the frame shows it: a tension foil's
+    iterations each have their own triangles, a shape-keyed foil's are all the same."""
     ev = obj.evaluated_get(depsgraph)
     mesh = ev.to_mesh()
     try:
         co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
         mesh.vertices.foreach_get("co", co)
+        mesh.calc_loop_triangles()
+        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
     finally:
         ev.to_mesh_clear()
     m = np.array(ev.matrix_world)
-    return co.reshape(-1, 3).astype(float) @ m[:3, :3].T + m[:3, 3]
-
-
-def triangles(obj):
-    mesh = obj.data
-    mesh.calc_loop_triangles()
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    return tris.reshape(-1, 3)
+    return co.reshape(-1, 3).astype(float) @ m[:3, :3].T + m[:3, 3], tris.reshape(-1, 3)
 
 
 def attribute(obj, name, dtype=np.int32):
@@ -166,7 +164,7 @@ def figure_iterations(volume, shares=FIGURE_SHARES) -> list[int]:
     return sorted({min(max(k, 1), last) for k in picks} | {last})
 
 
-def run(out: str, quick: bool, stages, extension: str = "ffmg") -> dict:
+def run(out: str, quick: bool, stages, extension: str = "ffmg", paper: bool = False) -> dict:
     summary = {"parameters": {}, "optics": {}, "focal_body": {}, "foil": {}, "timings_s": stages.timings}
     scene = bpy.context.scene
 
@@ -220,6 +218,8 @@ def run(out: str, quick: bool, stages, extension: str = "ffmg") -> dict:
     bpy.context.view_layer.objects.active = cloud
     if quick:
         scene.ffmg.deformation_max_iterations = 60
+    if paper:  # the paper's foil; every other foil setting's default is the paper's already
+        scene.ffmg.membrane = "EDGE_SPRINGS"
     summary["parameters"] = {
         name: getattr(scene.ffmg, name)
         for name in scene.ffmg.bl_rna.properties.keys()
@@ -248,23 +248,23 @@ def run(out: str, quick: bool, stages, extension: str = "ffmg") -> dict:
 
     t = time.perf_counter()
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    faces = triangles(foil)
     last = int(foil["ffmg_iterations"])
     history = read_csv(os.path.join(out, "diagnostics.csv"))
     picked = figure_iterations(history["volume"])
-    frames = {}
+    frames, frame_faces = {}, {}
     for k in (0, *picked):
         scene.frame_set(scene.frame_start + k)
-        frames[k] = world_positions(foil, depsgraph)
+        frames[k], frame_faces[k] = world_positions(foil, depsgraph)
+    faces = frame_faces[last]
     hull = ConvexHull(points)
     summary["foil"]["volume_over_hull"] = float(_volume(frames[last], faces) / hull.volume)
     summary["foil"]["closed_manifold"] = _closed(faces)
     demo_figures.cloud(os.path.join(out, "fig_cloud.png"), points, density)
-    faces_at_0 = int(history["n_faces"][0]) if "n_faces" in history else len(faces)
+    faces_at_0 = int(history["n_faces"][0]) if "n_faces" in history else len(frame_faces[0])
     demo_figures.hull_and_refined(
-        os.path.join(out, "fig_hull_refined.png"), points, hull.simplices, frames[0], faces, faces_at_0
+        os.path.join(out, "fig_hull_refined.png"), points, hull.simplices, frames[0], frame_faces[0], faces_at_0
     )
-    demo_figures.iterations(os.path.join(out, "fig_iterations.png"), points, frames, faces)
+    demo_figures.iterations(os.path.join(out, "fig_iterations.png"), points, frames, frame_faces)
     summary["foil"]["figure_iterations"] = picked
     demo_figures.nn_and_volume(
         os.path.join(out, "fig_nn_volume.png"), history["iteration"], history["mean_nn_distance"], history["volume"]
@@ -324,6 +324,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="out")
     parser.add_argument("--quick", action="store_true", help="fewer rays and iterations, a small video")
+    parser.add_argument("--paper", action="store_true", help="the paper's edge-spring foil instead of the default")
     args = parser.parse_args()
     out = os.path.abspath(args.out)
     try:
@@ -345,7 +346,7 @@ def main() -> int:
         with extension_from_source():
             bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
             try:
-                summary = run(out, args.quick, stages)
+                summary = run(out, args.quick, stages, paper=args.paper)
             except RuntimeError as err:  # an operator reported an error
                 stages.say(f"demo: {err}")
                 return 1

@@ -100,7 +100,9 @@ def plane_cut(vertices, faces, axis: int, value: float) -> np.ndarray:
 def iterations(path, points, frames, faces, axis_names=("x", "z")):
     """Cuts through the mirror's axis (the plane y = the cloud's centre): the foil at each
     iteration of ``frames`` ({iteration: vertices}) over the refined hull (iteration 0, dashed)
-    and the cloud's cells in that slice."""
+    and the cloud's cells in that slice. ``faces``: one F×3 array for every frame (a shape-keyed
+    foil), or {iteration: F×3} (a tension foil, remeshed every iteration)."""
+    faces_of = faces.get if isinstance(faces, dict) else (lambda k: faces)
     y0 = float(np.median(points[:, 1]))
     ys = np.unique(np.round(points[:, 1], 9))
     step = float(np.median(np.diff(ys))) if len(ys) > 1 else 1.0
@@ -109,10 +111,10 @@ def iterations(path, points, frames, faces, axis_names=("x", "z")):
     shown = keys[1:] if len(keys) > 4 else keys
     fig, axes = plt.subplots(1, len(shown), figsize=(2.6 * len(shown) + 1.2, 6), sharex=True, sharey=True)
     axes = np.atleast_2d(axes)
-    hull = plane_cut(frames[keys[0]], faces, 1, y0)[:, :, [0, 2]]
+    hull = plane_cut(frames[keys[0]], faces_of(keys[0]), 1, y0)[:, :, [0, 2]]
     for ax, k in zip(axes.ravel(), shown):
         ax.add_collection(LineCollection(hull, colors="0.55", linewidths=0.8, linestyles="dashed"))
-        cut = plane_cut(frames[k], faces, 1, y0)[:, :, [0, 2]]
+        cut = plane_cut(frames[k], faces_of(k), 1, y0)[:, :, [0, 2]]
         ax.add_collection(LineCollection(cut, colors=FOIL, linewidths=1.4))
         ax.scatter(slab[:, 0], slab[:, 2], s=6, c=CLOUD, zorder=3)
         ax.set_title(f"Iteration {k}", fontsize=10)

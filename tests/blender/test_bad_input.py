@@ -12,6 +12,13 @@ import numpy as np
 import pytest
 
 
+@pytest.fixture(autouse=True)
+def paper_membrane(clean_scene):
+    """These are tests of the paper's foil (edge springs, one mesh keyed as shape keys), whichever
+    membrane is the default; the tension foil's are in test_tension_foil.py."""
+    clean_scene.ffmg.membrane = "EDGE_SPRINGS"
+
+
 def _mesh_object(name, points, faces=()):
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata([tuple(p) for p in points], [], list(faces))

@@ -23,6 +23,13 @@ from mathutils.bvhtree import BVHTree
 ITERATIONS = 15
 
 
+@pytest.fixture(autouse=True)
+def paper_membrane(clean_scene):
+    """These are tests of the paper's foil (edge springs, one mesh keyed as shape keys), whichever
+    membrane is the default; the tension foil's are in test_tension_foil.py."""
+    clean_scene.ffmg.membrane = "EDGE_SPRINGS"
+
+
 def _ops(extension, name):
     return importlib.import_module(f"{extension.module_name}.operators.{name}")
 

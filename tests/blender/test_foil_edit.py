@@ -24,6 +24,13 @@ FRAME_START = 3
 ON_VERTEX = 1e-6
 
 
+@pytest.fixture(autouse=True)
+def paper_membrane(clean_scene):
+    """These are tests of the paper's foil (edge springs, one mesh keyed as shape keys), whichever
+    membrane is the default; the tension foil's are in test_tension_foil.py."""
+    clean_scene.ffmg.membrane = "EDGE_SPRINGS"
+
+
 def _blob(n=160, seed=1):
     rng = np.random.default_rng(seed)
     p = rng.normal(size=(n, 3)) * [1.0, 1.6, 0.6]

@@ -1,6 +1,7 @@
 """The foil's public API: refusals, callbacks, stopping, history, convergence, snapping and
 resuming a saved run."""
 
+import functools
 import io
 
 import numpy as np
@@ -8,6 +9,9 @@ import pytest
 
 from ffmg_addon.foil import FoilError, FoilParams, FoilState, start, step, wrap
 from ffmg_addon.geometry import enclosed, is_closed_manifold, is_consistently_oriented, self_intersections
+
+# These are tests of the paper's foil (edge springs), whichever membrane is FoilParams' default.
+PaperParams = functools.partial(FoilParams, membrane="EDGE_SPRINGS")
 
 FAST = dict(subdivision_level=1, deformation_max_iterations=25)
 
@@ -31,26 +35,26 @@ def _blob(seed=0, n=300):
 )
 def test_bad_clouds_are_refused_clearly(points, words):
     with pytest.raises(FoilError, match=None) as info:
-        wrap(points, FoilParams(**FAST))
+        wrap(points, PaperParams(**FAST))
     assert words in str(info.value)
     assert isinstance(info.value, ValueError)
 
 
 def test_bad_params_are_refused():
     with pytest.raises(FoilError, match="m_tol"):
-        wrap(_blob(), FoilParams(m_tol=-1.0))
+        wrap(_blob(), PaperParams(m_tol=-1.0))
     with pytest.raises(FoilError, match="pressure_mode"):
-        wrap(_blob(), FoilParams(pressure_mode="SIDEWAYS"))
+        wrap(_blob(), PaperParams(pressure_mode="SIDEWAYS"))
 
 
 def test_callback_sees_every_iteration_and_history_matches():
     seen = []
-    res = wrap(_blob(), FoilParams(**FAST), on_iteration=lambda k, v, s: seen.append((k, v.shape, s["volume"])))
+    res = wrap(_blob(), PaperParams(**FAST), on_iteration=lambda k, v, s: seen.append((k, v.shape, s["volume"])))
     assert [k for k, _, _ in seen] == list(range(res.iterations + 1))
     h = res.history
     for key in ("volume", "area", "mean_nn_distance", "max_displacement", "n_fixed"):
         assert len(h[key]) == res.iterations + 1
-    nt = FoilParams().test_vertex_count
+    nt = PaperParams().test_vertex_count
     for key in ("test_pressure", "test_elastic", "test_total", "test_displacement"):
         assert h[key].shape == (res.iterations + 1, nt, 3)
     assert h["volume"][-1] < h["volume"][0]  # it contracts
@@ -59,13 +63,13 @@ def test_callback_sees_every_iteration_and_history_matches():
 
 
 def test_callback_false_stops_cleanly():
-    res = wrap(_blob(), FoilParams(**FAST), on_iteration=lambda k, v, s: k < 4)
+    res = wrap(_blob(), PaperParams(**FAST), on_iteration=lambda k, v, s: k < 4)
     assert res.stopped and res.iterations == 4
     assert is_closed_manifold(res.faces)
 
 
 def test_convergence_stops_before_the_limit():
-    p = FoilParams(subdivision_level=1, deformation_max_iterations=500, deformation_tolerance=1e-3)
+    p = PaperParams(subdivision_level=1, deformation_max_iterations=500, deformation_tolerance=1e-3)
     res = wrap(_blob(1), p)
     assert res.converged and res.iterations < 500
     assert res.history["max_displacement"][-1] < 1e-3
@@ -74,7 +78,7 @@ def test_convergence_stops_before_the_limit():
 
 
 def test_snapping_claims_each_point_once_and_fixes_vertices():
-    res = wrap(_blob(2, 600), FoilParams(subdivision_level=2, deformation_max_iterations=60))
+    res = wrap(_blob(2, 600), PaperParams(subdivision_level=2, deformation_max_iterations=60))
     st = res.state
     ids = st.point_id[st.fixed]
     # snapping fixed at least ten vertices beyond those fixed at the start (hull vertices on points)
@@ -89,7 +93,7 @@ def test_snapping_claims_each_point_once_and_fixes_vertices():
 
 
 def test_no_snapping_keeps_only_hull_vertices_fixed():
-    res = wrap(_blob(2), FoilParams(apply_snapping=False, **FAST))
+    res = wrap(_blob(2), PaperParams(apply_snapping=False, **FAST))
     assert res.history["n_fixed"][-1] == res.history["n_fixed"][0]
 
 
@@ -104,7 +108,7 @@ def _saved_and_loaded(state):
 
 def test_resume_from_saved_state():
     pts = _blob(3)
-    p = FoilParams(**FAST)
+    p = PaperParams(**FAST)
     st = start(pts, p)
     step(st, pts, p, n=5)
     st2 = _saved_and_loaded(st)
@@ -131,7 +135,7 @@ def test_a_resumed_run_takes_the_uninterrupted_steps(bench_clouds, settings):
     (reversal damping, halvings, the implicit solve's first guess, local centres) is saved with
     the state. 23 iterations pass four contact refinements, the split after 11 falls between."""
     pts = bench_clouds.star(600, 2)
-    p = FoilParams(subdivision_level=2, deformation_max_iterations=40, **settings)
+    p = PaperParams(subdivision_level=2, deformation_max_iterations=40, **settings)
     whole = start(pts, p)
     step(whole, pts, p, n=23)
     part = start(pts, p)
@@ -149,7 +153,7 @@ def test_a_resumed_run_takes_the_uninterrupted_steps(bench_clouds, settings):
 
 def test_a_saved_state_does_not_change_with_the_run_after_it():
     pts = _blob(3)
-    p = FoilParams(**FAST)
+    p = PaperParams(**FAST)
     st = start(pts, p)
     step(st, pts, p, n=5)
     saved = st.to_dict()
@@ -160,14 +164,14 @@ def test_a_saved_state_does_not_change_with_the_run_after_it():
 
 
 def test_dt_above_cfl_is_clamped_with_a_warning():
-    res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, time_stepping="EXPLICIT", **FAST))
+    res = wrap(_blob(4), PaperParams(stiffness=50.0, dt=5.0, time_stepping="EXPLICIT", **FAST))
     assert any("CFL" in w for w in res.warnings)
     assert np.isfinite(res.vertices).all()
     assert enclosed(res.vertices, res.faces, _blob(4)).all()
 
 
 def test_implicit_step_needs_no_clamp_at_dt_above_cfl():
-    res = wrap(_blob(4), FoilParams(stiffness=50.0, dt=5.0, time_stepping="IMPLICIT", **FAST))
+    res = wrap(_blob(4), PaperParams(stiffness=50.0, dt=5.0, time_stepping="IMPLICIT", **FAST))
     assert not any("CFL" in w for w in res.warnings)
     assert np.isfinite(res.vertices).all()
     assert enclosed(res.vertices, res.faces, _blob(4)).all()
@@ -176,15 +180,15 @@ def test_implicit_step_needs_no_clamp_at_dt_above_cfl():
 
 def test_unknown_time_stepping_is_refused():
     with pytest.raises(FoilError, match="time_stepping"):
-        wrap(_blob(), FoilParams(time_stepping="RUNGE_KUTTA"))
+        wrap(_blob(), PaperParams(time_stepping="RUNGE_KUTTA"))
 
 
 @pytest.mark.parametrize("mode", ["NORM", "GLOBAL_COM", "LOCAL_COM"])
 def test_pressure_modes_contract(mode):
-    res = wrap(_blob(5), FoilParams(pressure_mode=mode, **FAST))
+    res = wrap(_blob(5), PaperParams(pressure_mode=mode, **FAST))
     assert res.history["volume"][-1] < 0.95 * res.history["volume"][0]
 
 
 def test_adaptive_time_step_runs():
-    res = wrap(_blob(6), FoilParams(adaptive_time_step=True, **FAST))
+    res = wrap(_blob(6), PaperParams(adaptive_time_step=True, **FAST))
     assert res.history["volume"][-1] < res.history["volume"][0]

@@ -12,6 +12,8 @@ rounded.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -25,6 +27,9 @@ from ffmg_addon.geometry import (
     is_consistently_oriented,
     self_intersections,
 )
+
+# These are tests of the paper's foil (edge springs), whichever membrane is FoilParams' default.
+PaperParams = functools.partial(FoilParams, membrane="EDGE_SPRINGS")
 
 
 def grid_cloud(centre, size, n=14, shape="mushroom", rotation_seed=None, seed=0):
@@ -106,14 +111,14 @@ def test_initial_hull_has_no_slivers(case):
 def test_start_survives_float32(case):
     centre, size, shape, rot, n = case
     p = grid_cloud(centre, size, n, shape, rot)
-    st = start(p, FoilParams())
+    st = start(p, PaperParams())
     assert np.degrees(corner_angles(st.vertices, st.faces)).min() > 1.0
     assert_float32_foil(st.to_cloud(), st.faces, p, "start")
 
 
 def _run_checked(p, iterations, every=1):
     """start, then ``step`` one iteration at a time, checking the float32 foil as Blender keys it."""
-    params = FoilParams(deformation_max_iterations=iterations)
+    params = PaperParams(deformation_max_iterations=iterations)
     st = start(p, params)
     assert_float32_foil(st.to_cloud(), st.faces, p, "iteration 0")
     while st.iteration < iterations and not st.converged:
@@ -130,7 +135,7 @@ def test_short_wrap_survives_float32(case):
     st = _run_checked(p, 10, every=2)
     assert st.iteration > 0
     # and wrap() ends where the stepped run does
-    res = wrap(p, FoilParams(deformation_max_iterations=st.iteration))
+    res = wrap(p, PaperParams(deformation_max_iterations=st.iteration))
     assert_float32_foil(res.vertices, res.faces, p, "wrap")
 
 

@@ -7,11 +7,16 @@ brute-force ray casting and the geometry package, and that the guard really hold
 when a move would break a promise.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
 from ffmg_addon.foil import FoilParams, simulate, star, wrap
 from ffmg_addon.geometry import enclosed, self_intersections, volume
+
+# These are tests of the paper's foil (edge springs), whichever membrane is FoilParams' default.
+PaperParams = functools.partial(FoilParams, membrane="EDGE_SPRINGS")
 
 
 def icosphere(level=2):
@@ -111,7 +116,7 @@ def _state_and_work(points, params):
 def test_a_move_through_a_point_is_held_back():
     rng = np.random.default_rng(11)
     pts = rng.normal(size=(400, 3))
-    params = FoilParams(subdivision_level=2)
+    params = PaperParams(subdivision_level=2)
     st, work = _state_and_work(pts, params)
     x0 = st.vertices.copy()
     # every free vertex jumps halfway to the centre: points are left outside, faces fold
@@ -131,7 +136,7 @@ def test_a_move_across_the_centre_is_refused():
     plain cross products, not the guard's own frame)."""
     rng = np.random.default_rng(12)
     pts = rng.normal(size=(200, 3))
-    params = FoilParams(subdivision_level=1)
+    params = PaperParams(subdivision_level=1)
     st, work = _state_and_work(pts, params)
     free = np.flatnonzero(~st.fixed)
     v0 = free[0]
@@ -158,7 +163,7 @@ def test_wrapped_foil_is_star_shaped_from_the_centre_of_mass(seed):
     rng = np.random.default_rng(seed)
     arms = [rng.normal(size=3) for _ in range(5)]
     pts = np.concatenate([rng.uniform(0, 1, (150, 1)) * a + rng.normal(scale=0.05, size=(150, 3)) for a in arms])
-    res = wrap(pts, FoilParams(subdivision_level=2, deformation_max_iterations=60))
+    res = wrap(pts, PaperParams(subdivision_level=2, deformation_max_iterations=60))
     v, f = res.vertices, res.faces
     com = pts.mean(axis=0)  # the cloud has no duplicates: the guard's centre
     a, b, e = v[f[:, 0]] - com, v[f[:, 1]] - com, v[f[:, 2]] - com
@@ -186,7 +191,7 @@ def test_float32_rounded_result_keeps_the_promises_far_from_the_origin():
     rng = np.random.default_rng(2)
     # a small cloud far from the origin (the demo's focal body is 0.03 wide at z = 0.97)
     pts = (rng.normal(size=(600, 3)) * [0.01, 0.01, 0.005] + [0.5, -0.3, 0.97]).astype(np.float32).astype(float)
-    res = wrap(pts, FoilParams(subdivision_level=2, deformation_max_iterations=50))
+    res = wrap(pts, PaperParams(subdivision_level=2, deformation_max_iterations=50))
     assert not any("general" in w for w in res.warnings)
     v32 = res.vertices.astype(np.float32).astype(float)
     assert len(self_intersections(v32, res.faces, eps=0.0)) == 0
@@ -199,7 +204,7 @@ def test_float32_rounded_result_keeps_the_promises_far_from_the_origin():
 def test_general_guard_is_still_available_and_keeps_the_promises():
     rng = np.random.default_rng(4)
     pts = rng.normal(size=(150, 3))
-    res = wrap(pts, FoilParams(subdivision_level=1, deformation_max_iterations=10, guard="GENERAL"))
+    res = wrap(pts, PaperParams(subdivision_level=1, deformation_max_iterations=10, guard="GENERAL"))
     assert res.state._cache.star is None
     assert enclosed(res.vertices, res.faces, pts, on_surface_tol=1e-9).all()
     assert len(self_intersections(res.vertices, res.faces)) == 0
@@ -215,7 +220,7 @@ def test_moves_limited_across_the_rays_never_turn_a_face_over(bench_clouds):
     full of slivers, random large moves cut to the limit leave every face positively oriented
     seen from c, and keep each move's part along the vertex's ray from c whole."""
     pts = bench_clouds.star(300, 2)
-    st, work = _state_and_work(pts, FoilParams(subdivision_level=3))
+    st, work = _state_and_work(pts, PaperParams(subdivision_level=3))
     x, f, c = st.vertices, st.faces, work.star.c
     a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
     angles = np.degrees(
@@ -253,7 +258,7 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving(bench_clouds):
     promises (checked independently: orientation from c at every iteration, winding numbers
     where it froze and at the end)."""
     pts = bench_clouds.star(300, 2)
-    params = FoilParams(subdivision_level=6, deformation_max_iterations=14)
+    params = PaperParams(subdivision_level=6, deformation_max_iterations=14)
     st = simulate.start(pts, params)
     c = simulate._work_for(st, pts, params).com
     v0 = volume(st.to_cloud(), st.faces)
@@ -278,7 +283,7 @@ def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch, bench_
     cycle), walks started at random faces end in the face whose cone holds the point."""
     monkeypatch.setattr(star, "STOCHASTIC_STEPS", 5000)
     pts = bench_clouds.star(1500, 1)
-    st, work = _state_and_work(pts, FoilParams(subdivision_level=2))
+    st, work = _state_and_work(pts, PaperParams(subdivision_level=2))
     guard, frame = work.star, work.star.frame
     pf = np.random.default_rng(3).integers(0, len(st.faces), len(guard.P))
     left = guard._walk(frame, pf, np.arange(len(guard.P)))
@@ -315,7 +320,7 @@ def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
         return out
 
     monkeypatch.setattr(simulate, "_star_move", recording)
-    res = wrap(bench_clouds.star(1500, 1), FoilParams(subdivision_level=2, deformation_max_iterations=60))
+    res = wrap(bench_clouds.star(1500, 1), PaperParams(subdivision_level=2, deformation_max_iterations=60))
     assert res.state.fixed.sum() > 0 and len(tries) > 60
     streak = {}  # vertex -> iterations of its tries, all refused so far
     waits = {}  # refusals in a row -> the waits that followed them

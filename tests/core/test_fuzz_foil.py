@@ -8,6 +8,8 @@ geometry package's winding number and triangle tests, independent of the foil's 
 Seeded (derandomized) and bounded: a few dozen small clouds, low subdivision, few iterations.
 """
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -16,7 +18,10 @@ from hypothesis import strategies as st
 from ffmg_addon.foil import FoilError, FoilParams, wrap
 from ffmg_addon.geometry import crossing_face_pairs, enclosed, is_closed_manifold, is_consistently_oriented
 
-FAST = FoilParams(subdivision_level=1, deformation_max_iterations=12)
+# These are tests of the paper's foil (edge springs), whichever membrane is FoilParams' default.
+PaperParams = functools.partial(FoilParams, membrane="EDGE_SPRINGS")
+
+FAST = PaperParams(subdivision_level=1, deformation_max_iterations=12)
 
 
 # Kinds of cloud that are plainly three-dimensional: the foil must wrap them, never refuse.
@@ -109,7 +114,7 @@ def _extreme(draw, lo, hi, log=False):
 def foil_settings(draw):
     """Settings anywhere inside their hard limits, both time-stepping schemes, both guards and
     every pressure mode, on a small foil."""
-    return FoilParams(
+    return PaperParams(
         subdivision_level=1,
         deformation_max_iterations=draw(st.integers(1, 10)),
         time_stepping=draw(st.sampled_from(["IMPLICIT", "EXPLICIT"])),

@@ -239,6 +239,7 @@ def steps():
     result = bpy.ops.extensions.package_install_files(filepath=ZIP, repo="user_default", enable_on_install=True)
     check("the extension zip installs and enables", result == {"FINISHED"} and hasattr(bpy.types.Scene, "ffmg"))
     foil_run = sys.modules[f"{MODULE}.operators.foil_run"]
+    frames = sys.modules[f"{MODULE}.operators.frames"]
     info_area(window)
     yield 0.5
     events = Events(window)
@@ -332,7 +333,7 @@ def steps():
         k = foil["ffmg_iterations"]
         check(
             "the kept foil plays back: one frame per iteration done",
-            0 < k < esc_limit and len(foil.data.shape_keys.key_blocks) == k + 1,
+            0 < k < esc_limit and frames.frame_count(foil) == k + 1,  # shape keys or a tension foil's meshes
             k,
         )
     check("the viewport's anti-aliasing preference is back", bpy.context.preferences.system.viewport_aa == aa, aa)
@@ -366,7 +367,8 @@ def steps():
     yield 0.5
     sidebar = view3d(window)[2]
     yield from click_button(events, sidebar, "bpy.ops.ffmg.run_foil(", "Run Foil")
-    ok = yield from wait_until(lambda: _foil() is not None, 120)
+    # the tension foil (the default membrane) takes 1-3 s an iteration on this cloud
+    ok = yield from wait_until(lambda: _foil() is not None, 300)
     text = new_reports(window, seen)
     check("Run Foil runs to its end in the window", ok and "iteration 40" in text, text.strip()[-200:])
     pacer = foil_run._FoilModal.last_pacer
