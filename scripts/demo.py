@@ -182,7 +182,7 @@ def run(out: str, quick: bool, stages, extension: str = "ffmg", paper: bool = Fa
     scene.ffmg.min_density = 0.01  # the paper's floor: 1% of the incoming rays
     bpy.ops.ffmg.cast_rays(export_path=os.path.join(out, "rays.npz"), summary_path=os.path.join(out, "optics.json"))
     cloud = bpy.context.active_object
-    points = world_positions(cloud, bpy.context.evaluated_depsgraph_get())
+    points, _ = world_positions(cloud, bpy.context.evaluated_depsgraph_get())
     density = attribute(cloud, "density")
     with open(os.path.join(out, "optics.json"), encoding="utf-8") as fh:
         summary["optics"] = json.load(fh)
