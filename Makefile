@@ -1,5 +1,5 @@
 # FFMG for Blender — set-up, tests, packaging and the demo.
-#   make demo    the paper's experiment, headless, into out/
+#   make demo    the paper's experiment with the default (tension) foil, headless, into out/
 #   make test    lint, core tests, Blender tests from source and from the installed zip
 #   make dist    per-platform extension zips in dist/
 #   make test-ui Debian's Blender 4.3 in a real window (Xvfb), driven by simulated events (root)

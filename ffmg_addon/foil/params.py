@@ -80,7 +80,7 @@ def _tension(name: str, **overrides):
 @dataclass
 class FoilParams:
     membrane: str = param(
-        "EDGE_SPRINGS",
+        "TENSION",
         "The membrane model. The settings each uses are listed under it; the mesh, snapping, "
         "smoothing and elasticity settings are the paper's springs' only",
         items=MEMBRANES,

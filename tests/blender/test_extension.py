@@ -174,9 +174,11 @@ def test_every_panel_draws_and_its_labels_fit_the_default_sidebar(clean_scene):
     drawn = 0
     for obj in states.values():
         bpy.context.view_layer.objects.active = obj
-        for cls in panels:
-            log = draw(cls)
-            drawn += log is not None
+        shown = set()
+        for membrane in ("TENSION", "EDGE_SPRINGS"):  # the foil's sub-panels show one membrane's settings
+            clean_scene.ffmg.membrane = membrane
+            shown |= {cls for cls in panels if draw(cls) is not None}
+        drawn += len(shown)
     assert drawn >= len(states) * (len(panels) - 1)
     with pytest.raises(TooWide):  # the check can fail: the label the issue found cut off
         draw(
