@@ -32,6 +32,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..ffmg_addon.geometry.topology import edge_index
 from . import compat
 
 EVAL_TIME = "eval_time"
@@ -48,10 +49,9 @@ CURVE_PROPERTIES = {
 
 
 def _edge_keys(faces, n):
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e.sort(axis=1)
-    return np.unique(e[:, 0] * n + e[:, 1])
+    """Sorted keys lo·n + hi of the faces' undirected edges (the core's one edge index)."""
+    edges, _face_edge, _counts = edge_index(faces, n)
+    return edges[:, 0] * np.int64(n) + edges[:, 1]
 
 
 def infer_parents(old_faces, new_faces, n_old: int, n_new: int) -> np.ndarray:
