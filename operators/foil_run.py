@@ -29,7 +29,7 @@ from bpy.props import IntProperty, StringProperty
 from ..blender_io import closed_mesh_world, foil_material, mesh_from_arrays, shape_key_mesh, world_vertices
 from ..ffmg_addon.foil import FoilError, MeshRefused, continue_from, initial_stats, start, step
 from ..ffmg_addon.foil.edited import differs
-from ..ffmg_addon.geometry import crossing_face_pairs, enclosed, is_consistently_oriented
+from ..ffmg_addon.geometry import is_consistently_oriented
 from ..ffmg_addon.history import stitch_history, stitch_tests
 from ..settings import foil_params
 from . import compat, frames
@@ -290,23 +290,14 @@ class FoilRun:
         t1 = time.perf_counter()
         FoilRecord(self.state, self.points, history, self._tests(), self.frame_start, births).save(foil_obj)
         t2 = time.perf_counter()
-        final = self.state.to_cloud()
-        inside = enclosed(final, self.state.faces, self.points)
-        foil_obj["ffmg_iterations"] = int(self.state.iteration)
-        foil_obj["ffmg_enclosed_fraction"] = float(inside.mean())
-        foil_obj["ffmg_self_intersections"] = int(len(crossing_face_pairs(final, self.state.faces)))
+        frames.mark_result(
+            context, foil_obj, self.state.to_cloud(), self.state.faces, self.points, self.state, self.frame_start
+        )
         self.timings = {"keying": t1 - t0, "state": t2 - t1, "checks": time.perf_counter() - t2}
-        foil_obj["ffmg_converged"] = bool(self.state.converged)
-        context.scene.frame_end = self.frame_start + self.state.iteration
-        context.scene.frame_set(context.scene.frame_end)  # show the result
         self.write_seconds = time.perf_counter() - t0
         return foil_obj
 
-    @staticmethod
-    def level(foil_obj) -> set:
-        """INFO when the foil keeps its guarantees (encloses every point, no self-intersection), else WARNING."""
-        ok = foil_obj["ffmg_enclosed_fraction"] == 1.0 and foil_obj["ffmg_self_intersections"] == 0
-        return {"INFO"} if ok else {"WARNING"}
+    level = staticmethod(frames.result_level)
 
     def summary(self, foil_obj, stopped: bool) -> str:
         k = self.state.iteration

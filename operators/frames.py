@@ -32,6 +32,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..ffmg_addon.geometry import crossing_face_pairs, enclosed
 from ..ffmg_addon.geometry.topology import edge_index
 from . import compat
 
@@ -174,6 +175,23 @@ def key_history(obj, history: dict, frame_start: int) -> None:
         obj[prop] = int(values[-1]) if name == "n_fixed" else float(values[-1])
         curve = compat.ensure_fcurve(obj, f'["{prop}"]', action_name=f"{obj.name} History")
         compat.set_keys(curve, frame_start + np.arange(len(values)), values, "LINEAR")
+
+
+def mark_result(context, obj, vertices, faces, points, state, frame_start: int) -> None:
+    """The run's checks on the foil as custom properties (every point enclosed, by winding number;
+    the pairs of faces that cross), and the timeline ended on, and showing, its last iteration."""
+    obj["ffmg_iterations"] = int(state.iteration)
+    obj["ffmg_enclosed_fraction"] = float(enclosed(vertices, faces, points).mean())
+    obj["ffmg_self_intersections"] = int(len(crossing_face_pairs(vertices, faces)))
+    obj["ffmg_converged"] = bool(state.converged)
+    context.scene.frame_end = frame_start + state.iteration
+    context.scene.frame_set(context.scene.frame_end)
+
+
+def result_level(obj) -> set:
+    """INFO when the foil keeps its guarantees (encloses every point, no self-intersection), else WARNING."""
+    ok = obj["ffmg_enclosed_fraction"] == 1.0 and obj["ffmg_self_intersections"] == 0
+    return {"INFO"} if ok else {"WARNING"}
 
 
 def iteration_positions(obj, k: int) -> np.ndarray:

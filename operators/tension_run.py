@@ -26,7 +26,7 @@ import numpy as np
 from ..blender_io import foil_material, mesh_from_arrays, mesh_triangles, world_vertices
 from ..ffmg_addon.foil import FoilError, MeshRefused, tension, tension_params
 from ..ffmg_addon.foil.edited import differs
-from ..ffmg_addon.geometry import crossing_face_pairs, enclosed, is_consistently_oriented
+from ..ffmg_addon.geometry import is_consistently_oriented
 from ..ffmg_addon.history import stitch_history
 from ..ffmg_addon.params import validate as validate_params
 from ..settings import foil_params
@@ -210,20 +210,11 @@ class TensionRun:
         history = self._history()
         frames.key_history(foil_obj, history, self.frame_start)
         TensionRecord(TensionStored.of(self.state), self.points, history, self.frame_start).save(foil_obj)
-        inside = enclosed(final, faces, self.points)
-        foil_obj["ffmg_iterations"] = int(self.state.iteration)
-        foil_obj["ffmg_enclosed_fraction"] = float(inside.mean())
-        foil_obj["ffmg_self_intersections"] = int(len(crossing_face_pairs(final, faces)))
-        foil_obj["ffmg_converged"] = bool(self.state.converged)
-        context.scene.frame_end = self.frame_start + self.state.iteration
-        context.scene.frame_set(context.scene.frame_end)  # show the result
+        frames.mark_result(context, foil_obj, final, faces, self.points, self.state, self.frame_start)
         self.write_seconds = time.perf_counter() - t0
         return foil_obj
 
-    @staticmethod
-    def level(foil_obj) -> set:
-        ok = foil_obj["ffmg_enclosed_fraction"] == 1.0 and foil_obj["ffmg_self_intersections"] == 0
-        return {"INFO"} if ok else {"WARNING"}
+    level = staticmethod(frames.result_level)
 
     def summary(self, foil_obj, stopped: bool) -> str:
         k = self.state.iteration

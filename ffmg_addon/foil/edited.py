@@ -111,6 +111,23 @@ def compact(vertices: np.ndarray, faces: np.ndarray):
     return vertices[used], index[faces]
 
 
+def read_mesh(initial) -> tuple[np.ndarray, np.ndarray]:
+    """A caller's closed mesh (vertices V×3, triangles F×3) as float64 vertices on some face and
+    outward triangles; FoilError if it is not a pair of such arrays. The promises are not
+    checked here (``require``)."""
+    try:
+        v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(initial[1], dtype=np.int64).reshape(-1, 3)
+    except (TypeError, ValueError, IndexError) as exc:
+        raise FoilError(f"The start mesh must be (vertices V×3, triangles F×3) ({exc})") from None
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise FoilError("The start mesh's triangles name vertices it does not have")
+    v, f = compact(v, f) if len(f) else (v, f)
+    if len(f) and np.isfinite(v).all():
+        f = outward(v, f)
+    return v, f
+
+
 def check_mesh(vertices, faces, points, what: str = "the mesh", changed=None, near=None) -> MeshCheck:
     """The promises on a triangle mesh (V×3, F×3 outward) around ``points`` (N×3), all in the
     cloud's coordinates. Topology first; enclosure and self-intersection only on a mesh that is

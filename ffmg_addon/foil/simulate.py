@@ -406,16 +406,7 @@ def _spread_test_vertices(fixed: np.ndarray, params: FoilParams) -> np.ndarray:
 
 def _start_on(p, q, centre, half, initial, params: FoilParams, test_vertices) -> FoilState:
     """start() on a given closed mesh (cloud coordinates), checked against the cloud p."""
-    try:
-        v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
-        f = np.asarray(initial[1], dtype=np.int64).reshape(-1, 3)
-    except (TypeError, ValueError, IndexError) as exc:
-        raise FoilError(f"The start mesh must be (vertices V×3, triangles F×3) ({exc})") from None
-    if len(f) and (f.min() < 0 or f.max() >= len(v)):
-        raise FoilError("The start mesh's triangles name vertices it does not have")
-    v, f = edited.compact(v, f) if len(f) else (v, f)
-    if len(f) and np.isfinite(v).all():
-        f = edited.outward(v, f)
+    v, f = edited.read_mesh(initial)
     x = (v - centre) / half
     point_id = _on_points(x, q, np.arange(len(x)), np.zeros(len(q), dtype=bool), p, half)
     x[point_id >= 0] = q[point_id[point_id >= 0]]

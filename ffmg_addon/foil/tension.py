@@ -256,16 +256,7 @@ def start(points, params, initial=None, iteration: int = 0, what: str = "the sta
 
 def _initial_mesh(initial, p, what):
     """A caller's closed mesh as (vertices, outward triangles), checked against the cloud p."""
-    try:
-        v = np.asarray(initial[0], dtype=np.float64).reshape(-1, 3)
-        f = np.asarray(initial[1], dtype=np.int64).reshape(-1, 3)
-    except (TypeError, ValueError, IndexError) as exc:
-        raise FoilError(f"The start mesh must be (vertices V×3, triangles F×3) ({exc})") from None
-    if len(f) and (f.min() < 0 or f.max() >= len(v)):
-        raise FoilError("The start mesh's triangles name vertices it does not have")
-    v, f = edited.compact(v, f) if len(f) else (v, f)
-    if len(f) and np.isfinite(v).all():
-        f = edited.outward(v, f)
+    v, f = edited.read_mesh(initial)
     edited.require(v, f, p, what)
     return v, f
 
