@@ -290,7 +290,8 @@ def test_a_beam_that_all_hits_traces_as_it_does_beside_a_miss(shape):
 
 def test_tracing_in_blocks_changes_nothing():
     """trace_surface traces block by block (JoinedTrace): the same rays in one piece and in small
-    blocks, where some blocks have rays that bounce again (wider paths) and some do not, or miss."""
+    blocks, where some blocks have rays that bounce again (wider paths) and some do not, or miss,
+    give the same hits, bounces and paths (floats to rounding)."""
     from ffmg_addon.optics.trace import surface_intersector, trace
 
     s = MirrorSurface("SPHERICAL", 1.0, 1.9)  # deep: rays far off the axis bounce again
@@ -305,4 +306,9 @@ def test_tracing_in_blocks_changes_nothing():
     for f in dataclasses.fields(TraceResult):
         x, y = getattr(whole, f.name), getattr(blocks, f.name)
         assert x.shape == y.shape, f.name
-        np.testing.assert_array_equal(x, y, err_msg=f.name)
+        if np.issubdtype(x.dtype, np.floating):
+            # the same arithmetic per ray, but numpy's SIMD loops may round an element differently
+            # in a block than in one piece (with or without AVX-512): equal to 1e-12 of the mirror
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * 1.9, err_msg=f.name)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=f.name)
