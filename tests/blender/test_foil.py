@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from layout import draw, labels
 from mathutils.bvhtree import BVHTree
+from objects import cloud as _cloud
 
 ITERATIONS = 15
 
@@ -38,16 +39,6 @@ def _settings(scene, iterations=ITERATIONS):
     s = scene.ffmg
     s.subdivision_level = 1
     s.deformation_max_iterations = iterations
-
-
-def _cloud(scene, points, name="Cloud"):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(points))
-    mesh.vertices.foreach_set("co", np.asarray(points, dtype=np.float32).ravel())
-    obj = bpy.data.objects.new(name, mesh)
-    scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    return obj
 
 
 def _world(obj):

@@ -17,6 +17,7 @@ import pytest
 from layout import draw
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
+from objects import cloud as _cloud
 
 ITERATIONS = 15  # the steps below end before iteration 20, where contact refinement adds vertices
 FRAME_START = 3
@@ -36,16 +37,6 @@ def _blob(n=160, seed=1):
     p = rng.normal(size=(n, 3)) * [1.0, 1.6, 0.6]
     p[: n // 4, 2] -= 1.2 * np.abs(p[: n // 4, 0])
     return p
-
-
-def _cloud(scene, points, name="Cloud"):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(points))
-    mesh.vertices.foreach_set("co", np.asarray(points, dtype=np.float32).ravel())
-    obj = bpy.data.objects.new(name, mesh)
-    scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    return obj
 
 
 def _co(collection) -> np.ndarray:

@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 import pytest
 from layout import draw
+from objects import cloud as _cloud
 
 ITERATIONS = 6
 
@@ -28,16 +29,6 @@ def _settings(scene, iterations=ITERATIONS):
     s.membrane = "TENSION"
     s.edge_length = 1 / 20  # a coarse film: a few hundred vertices, fast iterations
     s.deformation_max_iterations = iterations
-
-
-def _cloud(scene, points, name="Cloud"):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(points))
-    mesh.vertices.foreach_set("co", np.asarray(points, dtype=np.float32).ravel())
-    obj = bpy.data.objects.new(name, mesh)
-    scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    return obj
 
 
 def _blob(n=160, seed=1):
