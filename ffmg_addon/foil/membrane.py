@@ -84,6 +84,13 @@ def vertex_normals(faces: np.ndarray, frame: FaceFrame, n: int) -> np.ndarray:
     return s / np.maximum(np.linalg.norm(s, axis=1), 1e-300)[:, None]
 
 
+def creases(faces: np.ndarray, frame: FaceFrame, normal: np.ndarray) -> np.ndarray:
+    """Bool per vertex: one of its faces turns farther than CREASE_COS from its unit normal."""
+    spread = np.ones(len(normal))
+    np.minimum.at(spread, faces.ravel(), np.einsum("fkj,fj->fk", normal[faces], frame.normal).ravel())
+    return spread < CREASE_COS
+
+
 def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, tension: float):
     """(force V×3, vertex areas V, unit vertex normals V×3) of the tension foil."""
     n = len(x)
@@ -105,10 +112,7 @@ def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, 
     # At a crease (the rim of a hole the foil opened, a sharp wrap) the vertex normal stands for
     # none of its faces, and the part of the area gradient it drops is what pulls the rim open:
     # there the whole gradient is kept.
-    facing = np.einsum("fkj,fj->fk", normal[faces], u)
-    spread = np.full(n, 1.0)
-    np.minimum.at(spread, faces.ravel(), facing.ravel())
-    crease = spread < CREASE_COS
+    crease = creases(faces, frame, normal)
     tension_force[crease] = ga[crease]
     force = (pressure / 6.0) * cross_sum - tension * tension_force
     varea = vertex_areas(faces, frame.area, n)
@@ -134,4 +138,13 @@ def relaxation(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, normal: np.nd
     return t
 
 
-__all__ = ["FaceFrame", "edge_weights", "forces", "relaxation", "scatter_corners", "vertex_areas", "vertex_normals"]
+__all__ = [
+    "FaceFrame",
+    "creases",
+    "edge_weights",
+    "forces",
+    "relaxation",
+    "scatter_corners",
+    "vertex_areas",
+    "vertex_normals",
+]

@@ -33,9 +33,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..geometry.closest import point_triangle_distance
+from ..geometry.mesh import area
 from ..geometry.topology import Topology, csr_slots
 from ..geometry.winding import winding_number_brute
-from .membrane import CREASE_COS
+from .membrane import FaceFrame, creases, vertex_normals
 
 SPLIT_ABOVE = 4.0 / 3.0
 COLLAPSE_BELOW = 4.0 / 5.0
@@ -442,23 +443,14 @@ def _seam(loop: np.ndarray, x: np.ndarray) -> np.ndarray:
     return faces[ok]
 
 
-def _area(x: np.ndarray, faces: np.ndarray) -> float:
-    c = np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
-    return 0.5 * float(np.sqrt(np.einsum("ij,ij->i", c, c)).sum())
-
-
 def _contacts(x, topo: Topology, target: float, radius: float, cloud_tree):
     """Where two sheets of the foil meet across open space: vertex pairs (i, j) on sheets
     facing each other (normals nearly opposite, each behind the other) less than ``target``
     apart, with no cloud point within ``radius``; and the open vertices at a crease."""
     nv = topo.n_vertices
     f = topo.faces
-    cross = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
-    unit = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
-    n = np.zeros((nv, 3))
-    for k in range(3):
-        n[:, k] = np.bincount(f.ravel(), np.repeat(cross[:, k], 3), minlength=nv)
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    frame = FaceFrame(x, f)
+    n = vertex_normals(f, frame, nv)
     far, _ = cloud_tree.query(x, distance_upper_bound=radius)
     is_open = np.isinf(far)
     open_ = np.flatnonzero(is_open)
@@ -469,9 +461,7 @@ def _contacts(x, topo: Topology, target: float, radius: float, cloud_tree):
     i, j = (open_[pairs[:, 0]], open_[pairs[:, 1]]) if len(pairs) else (none, none)
     facing = np.einsum("ij,ij->i", n[i], n[j]) < -0.9
     behind = (np.einsum("ij,ij->i", x[j] - x[i], n[i]) < 0) & (np.einsum("ij,ij->i", x[i] - x[j], n[j]) < 0)
-    spread = np.ones(nv)
-    np.minimum.at(spread, f.ravel(), np.einsum("fkj,fj->fk", n[f], unit).ravel())
-    return i[facing & behind], j[facing & behind], (spread < CREASE_COS) & is_open
+    return i[facing & behind], j[facing & behind], creases(f, frame, n) & is_open
 
 
 def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guard) -> Change | None:
@@ -508,7 +498,7 @@ def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guar
         keep_v[np.unique(f[removed].ravel())] = False
         keep_v[np.concatenate(loops)] = True
         tube = _strip(loops[0], loops[1], x) if len(loops) == 2 else _seam(loops[0], x)
-        if _area(x, tube) > CUT_SHRINK * _area(x, f[removed]):
+        if area(x, tube) > CUT_SHRINK * area(x, f[removed]):
             continue  # no real cut: the new faces would only re-triangulate a strip
         # the slab cut out (bounded by the removed faces and the tube turned inward) holds no point
         shell = np.concatenate([f[removed], tube[:, ::-1]])
