@@ -114,7 +114,7 @@ def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, 
     # there the whole gradient is kept.
     crease = creases(faces, frame, normal)
     tension_force[crease] = ga[crease]
-    force = (pressure / 6.0) * cross_sum - tension * tension_force
+    force = (np.asarray(pressure, dtype=float).reshape(-1, 1) / 6.0) * cross_sum - tension * tension_force
     varea = vertex_areas(faces, frame.area, n)
     return force, varea, normal
 

@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 from ..geometry.topology import Topology
 from ..params import param
 from ..params import validate as validate_params
-from . import contact, edited, hull_mesh, implicit, membrane, mesh, remesh, selfguard
+from . import contact, edited, hull_mesh, implicit, membrane, mesh, pinch, remesh, selfguard
 from .mesh import FoilError
 
 SKIN = 1e-6
@@ -101,6 +101,8 @@ class TensionParams:
 # The pressure, in the normalised cloud (the paper's (pr_out − pr_in)·scaling at its defaults):
 # it sets the time scale only; the shape of the film depends on R = 2γ/p.
 PRESSURE = 5.0
+# The share of the pressure left at a point (see ``iterate``)
+NEAR_PRESSURE = 0.25
 # The paper's time step (Δt); shortened each iteration so the pressure's own move is m_tol
 DT = 0.03
 
@@ -288,6 +290,9 @@ def _remesh(state, work, target: float, radius: float):
     cut = remesh.open_holes(state.vertices, work.topo, target, radius, work.tree, work)
     if cut is not None:
         _apply(state, work, cut)
+    needles = pinch.pinch_off(state.vertices, work.topo, target, work.tree, work.skin, work)
+    if needles is not None:
+        _apply(state, work, needles)
 
 
 def _cap(d, cap):
@@ -343,7 +348,16 @@ def iterate(state, work, params):
     gamma = 0.5 * PRESSURE * params.curvature_radius * DIAGONAL
     m_tol = params.max_step * DIAGONAL
     frame = membrane.FaceFrame(x, f)
-    force, varea, normal = membrane.forces(x, f, frame, p, gamma)
+    # The film is slack near the points: within R of the nearest point the pressure falls with
+    # the distance, to NEAR_PRESSURE of itself at a point, so between points close together the
+    # film spans almost flat (radius up to R / NEAR_PRESSURE, like alpha wrapping's flat
+    # triangles) instead of sagging in caps of radius R onto the points behind them. Farther
+    # than R from every point the pressure is whole: the film still enters every opening wider
+    # than 2R.
+    radius = params.curvature_radius * DIAGONAL
+    nearest, _ = work.tree.query(x, distance_upper_bound=radius)
+    p_vertex = p * np.clip(nearest / radius, NEAR_PRESSURE, 1.0)
+    force, varea, normal = membrane.forces(x, f, frame, p_vertex, gamma)
     w = membrane.edge_weights(frame, work.topo.face_edge, work.topo.n_edges)
     kappa = 0.5 * gamma * np.maximum(w, 0.0)
     c = np.maximum(varea, 0.05 * varea.mean())
@@ -371,6 +385,7 @@ def iterate(state, work, params):
             break
         free = ~cut
     state.guess = work.stepper.last
+    d[pinch.frozen(work.topo)] = 0.0
     d = _guarded_move(state, work, d, frame)
     s = np.sqrt(np.einsum("ij,ij->i", d, d))
     max_disp = float(s.max()) if nv else 0.0

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, Delaunay
 
 from ffmg_addon.foil import FoilError, MeshRefused, mesh, tension
@@ -104,9 +106,14 @@ def test_the_meshed_hull_is_the_hull_with_even_edges(seed):
 
 
 def _genus(f):
-    """Genus of a closed connected surface from its Euler characteristic V − E + F."""
-    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    return (2 - (len(np.unique(f)) - len(edges) + len(f))) // 2
+    """Genus of a closed surface from its Euler characteristic V − E + F, summed over its C
+    connected components (an outlier pinches off into a piece of its own): (2C − χ) / 2."""
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    edges = np.unique(e, axis=0)
+    n = int(f.max()) + 1
+    _k, label = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    c = len(np.unique(label[np.unique(f)]))
+    return (2 * c - (len(np.unique(f)) - len(edges) + len(f))) // 2
 
 
 def _promises(points, v, f):
