@@ -13,7 +13,12 @@ shape chosen to stress one thing a wrap can get wrong:
 * ``dumbbell``: two balls joined by a thin neck;
 * ``torus``: a hole through the middle, which a genus-0 foil cannot follow;
 * ``disc``: a nearly flat disc (thickness 1% of its diameter);
-* ``blob``: a lumpy ball with surface noise and a few outliers.
+* ``blob``: a lumpy ball with surface noise and a few outliers;
+* ``bowl``: a hemispherical shell, open at the top (a shallow cavity no ball fits deep into);
+* ``helix``: a thin tube wound three times round an axis (open space between its turns);
+* ``shell``: a thin-walled hollow sphere with a round hole in its top (a cavity behind a mouth);
+* ``scan``: points only on a surface, as a scanner gives them (the lumpy ball's skin, with noise),
+  the one cloud here that is not a volume sample.
 """
 
 from __future__ import annotations
@@ -170,6 +175,56 @@ def blob(n: int = 4000, seed: int = 0, outliers: float = 0.005) -> np.ndarray:
     return p
 
 
+def bowl(n: int = 4000, seed: int = 0, radius: float = 1.0, wall: float = 0.08) -> np.ndarray:
+    """The lower half of a spherical shell (outer radius 1, wall 0.08), open at the top."""
+    rng = np.random.default_rng(seed)
+
+    def inside(p):
+        r = np.linalg.norm(p, axis=1)
+        return (r <= radius) & (r >= radius - wall) & (p[:, 2] <= 0.0)
+
+    return _rejection(rng, n, inside, [-radius, -radius, -radius], [radius, radius, 0.0])
+
+
+def helix(
+    n: int = 4000, seed: int = 0, radius: float = 0.6, pitch: float = 0.5, turns: float = 3.0, tube: float = 0.08
+):
+    """A tube (radius 0.08) along a helix of radius 0.6 and pitch 0.5, three turns: 0.34 of open
+    space between its turns."""
+    rng = np.random.default_rng(seed)
+    t = turns * 2 * np.pi * rng.random(n)
+    centre = np.column_stack([radius * np.cos(t), radius * np.sin(t), pitch * t / (2 * np.pi)])
+    offset = _ball(rng, n, tube)
+    return centre + offset
+
+
+def shell(n: int = 4000, seed: int = 0, radius: float = 1.0, wall: float = 0.05, mouth: float = 0.5) -> np.ndarray:
+    """A hollow sphere (radius 1, wall 0.05) with a round hole of radius 0.5 in its top."""
+    rng = np.random.default_rng(seed)
+    top = np.sqrt(radius**2 - mouth**2)
+
+    def inside(p):
+        r = np.linalg.norm(p, axis=1)
+        return (
+            (r <= radius) & (r >= radius - wall) & ~((p[:, 2] > 0) & (np.hypot(p[:, 0], p[:, 1]) < mouth * r / radius))
+        )
+
+    return _rejection(rng, n, inside, [-radius, -radius, -radius], [radius, radius, top + 1e-9])
+
+
+def scan(n: int = 4000, seed: int = 0, noise: float = 0.005) -> np.ndarray:
+    """Points on the skin of a lumpy ball only (r(θ, φ) = 1 + bumps), with Gaussian noise: what a
+    scanner gives, no point inside."""
+    rng = np.random.default_rng(seed)
+    k = rng.normal(size=(6, 3))
+    k /= np.linalg.norm(k, axis=1, keepdims=True)
+    amp = 0.3 * rng.random(6)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = 1.0 + (amp * np.exp(4.0 * (d @ k.T - 1.0))).sum(axis=1) - 0.15 * d[:, 2] ** 2
+    return d * r[:, None] + noise * rng.normal(size=(n, 3))
+
+
 # --------------------------------------------------------------------------- focal body
 
 
@@ -247,6 +302,10 @@ CLOUDS = {
     "mug": mug,
     "disc": disc,
     "blob": blob,
+    "bowl": bowl,
+    "helix": helix,
+    "shell": shell,
+    "scan": scan,
 }
 
 DESCRIPTIONS = {
@@ -258,6 +317,10 @@ DESCRIPTIONS = {
     "mug": "the cup with a half-ring handle (ring radius 0.45, tube 0.08): a cavity and a hole (genus 1)",
     "disc": "radius 1, thickness 0.02",
     "blob": "lumpy ball, jitter 0.02, 0.5% outliers",
+    "bowl": "hemispherical shell radius 1, wall 0.08, open at the top",
+    "helix": "tube radius 0.08 on a helix radius 0.6, pitch 0.5, 3 turns",
+    "shell": "hollow sphere radius 1, wall 0.05, a hole of radius 0.5 in its top",
+    "scan": "points on the skin of a lumpy ball only, noise 0.005",
 }
 
 

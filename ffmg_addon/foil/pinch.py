@@ -31,7 +31,8 @@ from ..geometry.mesh import area
 from ..geometry.topology import Topology, csr_slots
 from ..geometry.winding import winding_number_brute
 from . import selfguard
-from .remesh import Change, _boundary_loops, _seam
+from .holes import boundary_loops, seam
+from .remesh import Change
 
 # A neck is a loop of three edges bounding no face, shorter than this many target edge lengths.
 NECK_PERIMETER = 2.0
@@ -136,7 +137,7 @@ def pinch_off(x: np.ndarray, topo: Topology, target: float, cloud_tree, skin: fl
     cuts = []
     for g in np.unique(needle_of[needle_of >= 0]):
         needle = needle_of == g
-        rims, removed = _boundary_loops(f, needle)
+        rims, removed = boundary_loops(f, needle)
         if rims is None or len(rims) != 1 or not np.array_equal(removed, needle):
             continue
         rim = rims[0]
@@ -187,7 +188,7 @@ def _cap(rim: np.ndarray, x: np.ndarray, topo: Topology, needle: np.ndarray) -> 
     n = len(rim)
     fans = [np.column_stack([np.full(n - 2, rim[i]), np.roll(rim, -i)[1:-1], np.roll(rim, -i)[2:]]) for i in range(n)]
     fans.sort(key=lambda fan: area(x, fan))
-    for cap in [_seam(rim, x), *fans]:
+    for cap in [seam(rim, x), *fans]:
         across = np.concatenate([cap[:, [0, 1]], cap[:, [1, 2]], cap[:, [2, 0]]])
         across = np.unique(np.sort(across, axis=1), axis=0)
         found = topo.find_edges(across[:, 0], across[:, 1])

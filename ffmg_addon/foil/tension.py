@@ -6,7 +6,8 @@ runs it with the scene's settings (``params.tension_params``), and Blender's ope
 edge springs (``simulate.wrap``): the film's force is the pressure's volume gradient against
 surface tension's area gradient (Surface Evolver's model), so a free span between contacts is a
 spherical cap of radius R = 2γ/p (Young–Laplace) instead of a net of tension-only springs that
-crumples where it is compressed.
+crumples where it is compressed. Within R of the points the film is slack (the pressure falls
+toward a point), so it spans between points close together almost flat.
 
 ``start(points, params, initial=(vertices, faces), iteration=k)`` goes on from a closed mesh
 (a stored foil's last iteration, or the user's edit of it) at iteration k, so the pressure ramp
@@ -21,8 +22,9 @@ strictly inside), split to the target edge length and remeshed. Then each iterat
    (``contact.PointLists``), a star of faces across itself or faces that share no vertex into
    each other (``selfguard``), or turn a face over, are halved, then held, until every check
    passes;
-3. every ``remesh_every`` iterations, remeshes (``remesh``): splits, collapses and flips, each
-   checked the same way.
+3. every ``remesh_every`` iterations, remeshes (``remesh``): splits, collapses and flips; opens
+   holes where two sheets meet across open space; pinches needles off (``pinch``: a lone point
+   ends in a small octahedron of its own, held still); each change checked the same way.
 
 Lengths are in the cloud normalised so that its bounding box's diagonal is 2√3 (a cube
 cloud spans [−1, 1]³, the paper's Step 1; other shapes keep their proportions).
@@ -39,7 +41,7 @@ from scipy.spatial import cKDTree
 from ..geometry.topology import Topology
 from ..params import param
 from ..params import validate as validate_params
-from . import contact, edited, hull_mesh, implicit, membrane, mesh, pinch, remesh, selfguard
+from . import contact, edited, holes, hull_mesh, implicit, membrane, mesh, pinch, remesh, selfguard
 from .mesh import FoilError
 
 SKIN = 1e-6
@@ -273,8 +275,9 @@ def _apply(state, work, change):
 # Each remeshing pass as (operation, rounds at most): a round changes an independent set of
 # edges, so a few rounds reach the edges a first round had to leave.
 def _remesh(state, work, target: float, radius: float):
-    """Split, collapse, flip and zip toward edges of length ``target``, and open holes where
-    sheets meet across open space wider than ``radius``; each change checked."""
+    """Split, collapse, flip and zip toward edges of length ``target``, open holes where sheets
+    meet across open space (the film, of reach ``radius``, gets there only through openings
+    wider than 2·radius), and pinch off needles; each change checked."""
     passes = (
         (lambda: remesh.split_long(state.vertices, work.topo, target), 4),
         (lambda: remesh.collapse_short(state.vertices, work.topo, target, work), 2),
@@ -287,7 +290,9 @@ def _remesh(state, work, target: float, radius: float):
             if change is None:
                 break
             _apply(state, work, change)
-    cut = remesh.open_holes(state.vertices, work.topo, target, radius, work.tree, work)
+    # sheets less than an edge apart with no point within an edge of them have nothing between
+    # them: the film only gets there through an opening wider than 2R
+    cut = holes.open_holes(state.vertices, work.topo, target, min(radius, target), work.tree, work)
     if cut is not None:
         _apply(state, work, cut)
     needles = pinch.pinch_off(state.vertices, work.topo, target, work.tree, work.skin, work)

@@ -1,4 +1,4 @@
-"""The tension foil's cuts (``foil.remesh``): the tube that joins two loops when the foil opens a
+"""The tension foil's cuts (``foil.holes``): the tube that joins two loops when the foil opens a
 hole, and the seam that closes one loop when a flap retracts, on meshes where the answer is
 known: the result must be a closed, consistently oriented 2-manifold of the right genus,
 checked by the geometry package and Euler's formula, not by the code under test."""
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ffmg_addon.foil.remesh import _boundary_loops, _seam, _strip
+from ffmg_addon.foil.holes import boundary_loops, seam, strip
 from ffmg_addon.geometry import is_closed_manifold, is_consistently_oriented
 
 
@@ -18,7 +18,7 @@ def _genus(f):
 
 def _cut(x, f, removed):
     """Drop the removed faces and the vertices inside them; the loops in the new numbering."""
-    loops, removed = _boundary_loops(f, removed)
+    loops, removed = boundary_loops(f, removed)
     inner = np.setdiff1d(np.unique(f[removed]), np.concatenate(loops))
     keep = np.ones(len(x), dtype=bool)
     keep[inner] = False
@@ -35,7 +35,7 @@ def test_two_caps_joined_by_a_tube_make_a_torus(sphere_mesh):
     removed = (np.hypot(centre[:, 0], centre[:, 1]) < 0.35) & (np.abs(centre[:, 2]) > 0.1)
     y, g, loops = _cut(x, f, removed)
     assert len(loops) == 2
-    tube = _strip(loops[0], loops[1], y)
+    tube = strip(loops[0], loops[1], y)
     faces = np.concatenate([g, tube])
     assert len(tube) == len(loops[0]) + len(loops[1])
     assert is_closed_manifold(faces) and is_consistently_oriented(faces)
@@ -51,9 +51,9 @@ def test_a_seam_closes_one_loop_without_changing_the_genus(sphere_mesh):
     removed = centre[:, 2] > 0.6
     y, g, loops = _cut(x, f, removed)
     assert len(loops) == 1
-    seam = _seam(loops[0], y)
-    faces = np.concatenate([g, seam])
-    assert len(seam) == len(loops[0]) - 2
+    closing = seam(loops[0], y)
+    faces = np.concatenate([g, closing])
+    assert len(closing) == len(loops[0]) - 2
     assert is_closed_manifold(faces) and is_consistently_oriented(faces)
     assert _genus(faces) == 0
 
@@ -71,7 +71,7 @@ def test_a_boundary_that_touches_itself_gives_back_the_faces_at_the_pinch(sphere
         shares_edge = (np.isin(f, f[face]).sum(axis=1) == 2) & ~around
         removed[face] = True
         removed |= shares_edge
-    loops, left = _boundary_loops(f, removed)
+    loops, left = boundary_loops(f, removed)
     assert loops is not None and len(loops) == 2
     for loop in loops:
         assert len(np.unique(loop)) == len(loop) and v not in loop

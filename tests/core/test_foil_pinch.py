@@ -12,7 +12,13 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ffmg_addon.foil import pinch, tension
-from ffmg_addon.geometry import corner_angles, crossing_face_pairs, enclosed, is_closed_manifold, is_consistently_oriented
+from ffmg_addon.geometry import (
+    corner_angles,
+    crossing_face_pairs,
+    enclosed,
+    is_closed_manifold,
+    is_consistently_oriented,
+)
 
 
 def _components(f, n):
