@@ -43,10 +43,9 @@ for _p in (ROOT, HERE):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
-CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "disc", "blob"]
-# Clouds the tension foil (foil/tension.py, Python only for now) is measured on as well: it is
-# several times slower an iteration than the paper's foil, so not all of them fit the budget.
-TENSION_CLOUDS = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "blob"]
+CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "disc", "blob", "bowl", "helix", "shell", "scan"]
+# Clouds the tension foil (foil/tension.py, the default membrane) is measured on: all of them.
+TENSION_CLOUDS = list(CLOUD_ORDER)
 
 
 def tension_budget(quick: bool) -> float:

@@ -133,7 +133,15 @@ def _contacts(x, topo: Topology, target: float, radius: float, cloud_tree):
     return i[facing & behind], j[facing & behind], creases(f, frame, n) & is_open
 
 
-def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guard) -> Change | None:
+def _euler(faces: np.ndarray) -> int:
+    """V − E + F of a set of faces (2 for two discs, 1 for one, 0 for an annulus)."""
+    e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    return len(np.unique(faces)) - len(e) + len(faces)
+
+
+def open_holes(
+    x, topo: Topology, target: float, radius: float, cloud_tree, guard, reach: float | None = None
+) -> Change | None:
     """Cut the foil where two of its sheets meet across open space (a soap film that bursts):
     the sheets' contact (``_contacts``) is cut out, and the two loops around the cut are joined
     by a tube. Two separate patches in contact (the first touch of the sheets spanning a hole)
@@ -145,8 +153,11 @@ def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guar
     sheet left in an opening hole) is closed by a seam instead: the fold retracts to its root
     at once, zip_folds' work done wholesale, and the genus does not change. Cuts with other
     edges are not made; tube and seam are checked like every change. One cut a call, the
-    largest."""
-    i, j, crease = _contacts(x, topo, target, radius, cloud_tree)
+    largest. With ``reach`` below ``radius``, contacts need only that clearance from the points,
+    and only cuts that keep the genus are made (a flap, a hole widening: nothing lies between
+    sheets an edge apart with no point within an edge); a new hole needs ``radius``."""
+    reach = radius if reach is None else min(reach, radius)
+    i, j, crease = _contacts(x, topo, target, reach, cloud_tree)
     if len(i) == 0:
         return None
     nv = topo.n_vertices
@@ -166,6 +177,8 @@ def open_holes(x, topo: Topology, target: float, radius: float, cloud_tree, guar
         keep_v = np.ones(nv, dtype=bool)
         keep_v[np.unique(f[removed].ravel())] = False
         keep_v[np.concatenate(loops)] = True
+        if reach < radius and len(loops) == 2 and _euler(f[removed]) == 2:
+            continue  # a new hole (two discs cut out) only where a ball of the film's reach passes
         tube = strip(loops[0], loops[1], x) if len(loops) == 2 else seam(loops[0], x)
         if area(x, tube) > CUT_SHRINK * area(x, f[removed]):
             continue  # no real cut: the new faces would only re-triangulate a strip

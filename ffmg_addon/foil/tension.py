@@ -290,9 +290,11 @@ def _remesh(state, work, target: float, radius: float):
             if change is None:
                 break
             _apply(state, work, change)
-    # sheets less than an edge apart with no point within an edge of them have nothing between
-    # them: the film only gets there through an opening wider than 2R
-    cut = holes.open_holes(state.vertices, work.topo, target, min(radius, target), work.tree, work)
+    # a new hole opens only where a ball of radius R passes (alpha wrapping's rule); a flap or a
+    # hole's rim with no point within an edge of it has nothing between its sheets, and goes
+    cut = holes.open_holes(state.vertices, work.topo, target, radius, work.tree, work)
+    if cut is None and target < radius:
+        cut = holes.open_holes(state.vertices, work.topo, target, radius, work.tree, work, reach=target)
     if cut is not None:
         _apply(state, work, cut)
     needles = pinch.pinch_off(state.vertices, work.topo, target, work.tree, work.skin, work)
