@@ -35,15 +35,15 @@ sys.path.insert(0, str(HERE))
 
 import clouds  # noqa: E402
 
-from ffmg_addon.foil import FoilParams, forces, simulate, start, step  # noqa: E402
+from ffmg_addon.foil import FoilParams, FoilState, forces, run, star_guard, start, step  # noqa: E402
 
-# The core's phase functions, timed by wrapping their module globals (_iterate_star calls them so).
+# The core's phase functions, timed by wrapping their globals in star_guard (its iterate calls them so).
 PHASES = (
-    ("_propose", "forces and the implicit solve (Step 3), smoothing (Step 4)"),
-    ("_star_move", "star guard: checks and halvings of the move"),
-    ("_snap_star", "snapping (Step 4), checked by the guard"),
-    ("_refine_star", "contact refinement and the guard's rebuild"),
-    ("_finish_iteration", "convergence test and the history entry"),
+    ("propose", "forces and the implicit solve (Step 3), smoothing (Step 4)"),
+    ("move", "star guard: checks and halvings of the move"),
+    ("snap", "snapping (Step 4), checked by the guard"),
+    ("refine", "contact refinement and the guard's rebuild"),
+    ("finish", "convergence test and the history entry"),
 )
 
 
@@ -59,7 +59,7 @@ def guarded(state, points, params, n: int) -> tuple[float, dict, float]:
     """Seconds per iteration of ``step``, each phase's own seconds (without the phases it calls), and
     the mean foil vertices."""
     spent = {name: 0.0 for name, _ in PHASES}
-    originals = {name: getattr(simulate, name) for name, _ in PHASES}
+    originals = {name: getattr(star_guard, name) for name, _ in PHASES}
     nested = [0.0]  # time spent in phases called from the running phase (the guard checks snaps)
 
     def timed(name, fn):
@@ -77,21 +77,21 @@ def guarded(state, points, params, n: int) -> tuple[float, dict, float]:
 
     sizes = []
     for name, fn in originals.items():
-        setattr(simulate, name, timed(name, fn))
+        setattr(star_guard, name, timed(name, fn))
     try:
         t = time.perf_counter()
         step(state, points, params, n=n, on_iteration=lambda k, v, s: sizes.append(s["n_vertices"]))
         total = time.perf_counter() - t
     finally:
         for name, fn in originals.items():
-            setattr(simulate, name, fn)
+            setattr(star_guard, name, fn)
     k = max(len(sizes), 1)
     return total / k, {name: s / k for name, s in spent.items()}, float(np.mean(sizes)) if sizes else 0.0
 
 
 def core_step3(state, params, n: int) -> float:
     """Seconds per explicit Step 3 through ffmg_addon.foil.forces, on a copy of the positions."""
-    work = state._cache
+    work = run.work_of(state)
     x = state.vertices.copy()
     f = state.faces
     free = ~state.fixed
@@ -117,7 +117,7 @@ def core_step3(state, params, n: int) -> float:
 def floor_step3(state, params, n: int, dtype) -> float:
     """Seconds per Step 3 written lean: 3×V arrays, np.take for every gather (3-4× faster than
     fancy indexing here), bincount for every scatter (faster than a sparse product), nothing twice."""
-    work = state._cache
+    work = run.work_of(state)
     e0, e1 = (np.ascontiguousarray(work.edges[:, i]) for i in range(2))
     f0, f1, f2 = (np.ascontiguousarray(state.faces[:, i]) for i in range(3))
     corners = np.concatenate([f0, f1, f2])
@@ -167,12 +167,12 @@ def measure(level: int, warmup: int, n: int, repeat: int) -> dict:
     saved = state.to_dict()
     best_guarded = None
     for _ in range(repeat):
-        fresh = simulate.FoilState.from_dict(saved)
-        step(fresh, points, params, n=0)  # build the cache outside the timing
+        fresh = FoilState.from_dict(saved)
+        step(fresh, points, params, n=0)  # build the work outside the timing
         run = guarded(fresh, points, params, n)
         if best_guarded is None or run[0] < best_guarded[0]:
             best_guarded = run
-    step(state, points, params, n=0)  # the cache (topology, sparse matrices) for the bare steps
+    step(state, points, params, n=0)  # the work (topology, sparse matrices) for the bare steps
     nv = len(state.vertices)
     return {
         "level": level,

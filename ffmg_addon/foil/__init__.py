@@ -6,15 +6,18 @@
 and ``continue_from(state, points, vertices, faces)`` goes on from an edited foil (``edited``).
 
 ``FoilParams.membrane`` chooses the model ``wrap`` runs: ``'EDGE_SPRINGS'``, the paper's
-(``start`` / ``step`` drive it), or ``'TENSION'``, a soap film remeshed as it moves
-(``tension``: its own ``start`` / ``iterate``; see its docstring and the README).
+(``start`` / ``step`` drive it; ``simulate`` lists its modules), or ``'TENSION'``, a soap film
+remeshed as it moves (``tension``: its own ``start`` / ``iterate``; see its docstring and the
+README).
 """
 
 from .edited import MeshCheck, MeshRefused, check_mesh
+from .initial import continue_from, start
 from .membranes import wrap
 from .mesh import FoilError
 from .params import MEMBRANES, PRESSURE_MODES, FoilParams, tension_params
-from .simulate import FoilResult, FoilState, continue_from, initial_stats, start, step
+from .run import FoilResult, initial_stats, step
+from .state import FoilState
 
 __all__ = [
     "FoilError",

@@ -8,13 +8,13 @@ without area, no two faces meeting where they should not: anywhere if they share
 beyond the edge or vertex they share if they do) and refused with ``MeshRefused``,
 whose message says which promise fails and where.
 
-A stored run is carried onto an edited mesh (``simulate.continue_from``): a vertex that is where a
+A stored run is carried onto an edited mesh (``initial.continue_from``): a vertex that is where a
 stored vertex was is that vertex, and keeps its state (snapped onto its point, fixed, its motion);
 a vertex the edit moved or made starts free, at rest, unless it sits on a cloud point (within
 float32 rounding), where it is snapped. An edge keeps its rest length when it joins two kept
 vertices that an edge joined before; an edge the edit made or moved starts at its edited length.
 
-Arrays in, arrays out; the state itself is built in ``simulate``.
+Arrays in, arrays out; the state itself is built in ``initial``.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ SAME_POSITION_REL = 2.0**-21
 BRUTE_PAIRS = 2e7
 # Faces smaller than this (relative to the squared largest coordinate) have no area.
 MIN_AREA_REL = 1e-14
-# Defaults of the motion a vertex the edit moved or made starts with (see simulate.MOTION): no
+# Defaults of the motion a vertex the edit moved or made starts with (see state.MOTION): no
 # last step, undamped, no halvings, no refused snaps, a cold implicit solve.
 FRESH_MOTION = {"damping": 1.0}
 # Motion that is not per vertex, or is cheap to recompute: dropped on an edit.

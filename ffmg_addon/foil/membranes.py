@@ -1,5 +1,5 @@
 """``wrap`` for either membrane: ``FoilParams.membrane`` chooses the paper's edge springs
-(``simulate``) or the tension foil (``tension``), behind one contract.
+(``run``) or the tension foil (``tension``), behind one contract.
 
 The result has ``.vertices``, ``.faces`` and ``.iterations`` either way, and ``on_iteration(k,
 vertices, stats)`` is called for k = 0 and after every iteration. The tension foil is remeshed
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from . import simulate, tension
+from . import run, tension
 from .params import FoilParams, tension_params
 
 
@@ -20,7 +20,7 @@ def wrap(points, params: FoilParams | None = None, on_iteration: Callable | None
     """Wrap a point cloud with the membrane ``params.membrane`` (see the module's docstring)."""
     params = FoilParams() if params is None else params
     if params.membrane != "TENSION":
-        return simulate.wrap(points, params, on_iteration=on_iteration, test_vertices=test_vertices)
+        return run.wrap(points, params, on_iteration=on_iteration, test_vertices=test_vertices)
     callback = None
     if on_iteration is not None:
 

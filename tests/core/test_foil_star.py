@@ -12,7 +12,7 @@ import functools
 import numpy as np
 import pytest
 
-from ffmg_addon.foil import FoilParams, simulate, star, wrap
+from ffmg_addon.foil import FoilParams, general_guard, run, star, star_guard, start, step, wrap
 from ffmg_addon.geometry import enclosed, self_intersections, volume
 
 # These are tests of the paper's foil (edge springs), whichever membrane is FoilParams' default.
@@ -107,9 +107,9 @@ def test_points_are_located_in_the_face_the_ray_from_c_crosses():
 
 
 def _state_and_work(points, params):
-    st = simulate.start(points, params)
-    work = simulate._work_for(st, points, params)
-    assert work.star is not None
+    st = start(points, params)
+    work = run.work_for(st, points, params)
+    assert isinstance(work, star_guard.StarWork)
     return st, work
 
 
@@ -121,7 +121,7 @@ def test_a_move_through_a_point_is_held_back():
     x0 = st.vertices.copy()
     # every free vertex jumps halfway to the centre: points are left outside, faces fold
     d = np.where(st.fixed[:, None], 0.0, -0.5 * (x0 - work.com))
-    made = simulate._star_move(st, work, d.copy(), halve=True)
+    made = star_guard.move(st, work, d.copy(), halve=True)
     assert np.abs(made).max() < np.abs(d).max()
     v = st.to_cloud()
     assert enclosed(v, st.faces, pts, on_surface_tol=1e-9).all()
@@ -144,7 +144,7 @@ def test_a_move_across_the_centre_is_refused():
     c = work.com
     d = np.zeros_like(x0)
     d[v0] = 2.0 * (c - x0[v0])  # to its mirror image through c
-    made = simulate._star_move(st, work, d.copy(), halve=True)
+    made = star_guard.move(st, work, d.copy(), halve=True)
     # the vertex stays on its own side of c: its direction from c has not turned over
     assert np.dot(st.vertices[v0] - c, x0[v0] - c) > 0
     assert np.linalg.norm(made[v0]) < np.linalg.norm(c - x0[v0])
@@ -197,7 +197,7 @@ def test_float32_rounded_result_keeps_the_promises_far_from_the_origin():
     assert len(self_intersections(v32, res.faces, eps=0.0)) == 0
     assert enclosed(v32, res.faces, pts, on_surface_tol=1e-6).all()
     a, b, e = v32[res.faces[:, 0]], v32[res.faces[:, 1]], v32[res.faces[:, 2]]
-    c = res.state.to_cloud(res.state._cache.com[None])[0]
+    c = res.state.to_cloud(run.work_of(res.state).com[None])[0]
     assert (np.einsum("ij,ij->i", a - c, np.cross(b - c, e - c)) > 0).all()
 
 
@@ -205,7 +205,7 @@ def test_general_guard_is_still_available_and_keeps_the_promises():
     rng = np.random.default_rng(4)
     pts = rng.normal(size=(150, 3))
     res = wrap(pts, PaperParams(subdivision_level=1, deformation_max_iterations=10, guard="GENERAL"))
-    assert res.state._cache.star is None
+    assert isinstance(run.work_of(res.state), general_guard.GeneralWork)
     assert enclosed(res.vertices, res.faces, pts, on_surface_tol=1e-9).all()
     assert len(self_intersections(res.vertices, res.faces)) == 0
 
@@ -216,12 +216,12 @@ def test_general_guard_is_still_available_and_keeps_the_promises():
 
 
 def test_moves_limited_across_the_rays_never_turn_a_face_over(bench_clouds):
-    """_across_ray_limited, against independent orientation determinants: on a subdivided hull
+    """star_guard.across_ray_limited, against independent orientation determinants: on a subdivided hull
     full of slivers, random large moves cut to the limit leave every face positively oriented
     seen from c, and keep each move's part along the vertex's ray from c whole."""
     pts = bench_clouds.star(300, 2)
     st, work = _state_and_work(pts, PaperParams(subdivision_level=3))
-    x, f, c = st.vertices, st.faces, work.star.c
+    x, f, c = st.vertices, st.faces, work.guard.c
     a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
     angles = np.degrees(
         np.arccos(
@@ -237,7 +237,7 @@ def test_moves_limited_across_the_rays_never_turn_a_face_over(bench_clouds):
     u = (x - c) / np.linalg.norm(x - c, axis=1, keepdims=True)
     for scale in (0.01, 0.05, 0.2):
         d = rng.normal(scale=scale, size=x.shape)
-        limited = simulate._across_ray_limited(st, work, d)
+        limited = star_guard.across_ray_limited(st, work, d)
         y = x + limited
         a, b, e = y[f[:, 0]] - c, y[f[:, 1]] - c, y[f[:, 2]] - c
         assert (np.einsum("ij,ij->i", a, np.cross(b, e)) > 0).all()
@@ -259,8 +259,8 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving(bench_clouds):
     where it froze and at the end)."""
     pts = bench_clouds.star(300, 2)
     params = PaperParams(subdivision_level=6, deformation_max_iterations=14)
-    st = simulate.start(pts, params)
-    c = simulate._work_for(st, pts, params).com
+    st = start(pts, params)
+    c = run.work_for(st, pts, params).com
     v0 = volume(st.to_cloud(), st.faces)
     moved = []
 
@@ -272,7 +272,7 @@ def test_a_finely_subdivided_foil_over_slivers_keeps_moving(bench_clouds):
         a, b, e = x[f[:, 0]] - c, x[f[:, 1]] - c, x[f[:, 2]] - c
         assert (np.einsum("ij,ij->i", a, np.cross(b, e)) > 0).all()
 
-    simulate.step(st, pts, params, on_iteration=check)
+    step(st, pts, params, on_iteration=check)
     assert len(moved) == 14 and min(moved) > 0.0
     assert volume(st.to_cloud(), st.faces) < 0.98 * v0
 
@@ -284,7 +284,7 @@ def test_the_stochastic_walk_locates_every_point_in_its_cone(monkeypatch, bench_
     monkeypatch.setattr(star, "STOCHASTIC_STEPS", 5000)
     pts = bench_clouds.star(1500, 1)
     st, work = _state_and_work(pts, PaperParams(subdivision_level=2))
-    guard, frame = work.star, work.star.frame
+    guard, frame = work.guard, work.guard.frame
     pf = np.random.default_rng(3).integers(0, len(st.faces), len(guard.P))
     left = guard._walk(frame, pf, np.arange(len(guard.P)))
     assert len(left) == 0
@@ -310,7 +310,7 @@ def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
     next to the target), and retrying them all every round had made snapping most of an
     iteration's checks."""
     tries = []  # (iteration, vertices tried, vertices refused)
-    move = simulate._star_move
+    move = star_guard.move
 
     def recording(state, work, d, halve, start=None):
         tried = np.flatnonzero(d.any(axis=1))  # before the move: it zeroes the refused in place
@@ -319,7 +319,7 @@ def test_a_refused_snap_waits_before_it_tries_again(monkeypatch, bench_clouds):
             tries.append((state.iteration, tried, tried[~out[tried].any(axis=1)]))
         return out
 
-    monkeypatch.setattr(simulate, "_star_move", recording)
+    monkeypatch.setattr(star_guard, "move", recording)
     res = wrap(bench_clouds.star(1500, 1), PaperParams(subdivision_level=2, deformation_max_iterations=60))
     assert res.state.fixed.sum() > 0 and len(tries) > 60
     streak = {}  # vertex -> iterations of its tries, all refused so far
