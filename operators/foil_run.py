@@ -116,7 +116,6 @@ class FoilRun:
         births = record.births if record is not None and edit is None else empty_births()
         self.parents = [births["parents"]]  # parent edges of the vertices added during the contraction
         self.born = [births["born"]]
-        self._faces = state.faces
         self._nv = len(state.vertices)
 
     # -- construction
@@ -209,10 +208,9 @@ class FoilRun:
 
     def _on_iteration(self, k, vertices, stats):
         if len(vertices) != self._nv:  # the core split edges: record the new vertices' parents
-            faces = self.state.faces
-            self.parents.append(frames.infer_parents(self._faces, faces, self._nv, len(vertices)))
+            self.parents.append(np.asarray(stats["split_parents"], dtype=np.int64).reshape(-1, 2))
             self.born.append(np.full(len(vertices) - self._nv, k, dtype=np.int64))
-            self._faces, self._nv = faces, len(vertices)
+            self._nv = len(vertices)
         self._collect(k, vertices, stats)
 
     @property

@@ -18,10 +18,9 @@ Topology: the core also refines during the contraction (contact refinement split
 appends each new vertex at its edge's midpoint). Every frame is keyed on the final topology:
 in the iterations before a vertex existed, it sits at the midpoint of its parent edge as that
 edge was then (recursively, parents first), so the earlier surfaces are unchanged as sets and
-a vertex is exactly where it was born at its birth frame. The core does not report parentage;
-``infer_parents`` recovers it exactly from the faces before and after the split (the split edge
-disappears and its midpoint is the new vertex adjacent to both ends). When a step adds vertices
-to a stored foil, ``rebuild`` re-meshes it and re-keys the earlier frames the same way.
+a vertex is exactly where it was born at its birth frame. The core reports each new vertex's
+parent edge (``stats['split_parents']`` of the iteration that split it). When a step adds
+vertices to a stored foil, ``rebuild`` re-meshes it and re-keys the earlier frames the same way.
 
 The per-iteration history is keyed on the object's custom properties (one key per
 iteration) so the Graph Editor plots it.
@@ -33,7 +32,6 @@ import bpy
 import numpy as np
 
 from ..ffmg_addon.geometry import crossing_face_pairs, enclosed
-from ..ffmg_addon.geometry.topology import edge_index
 from . import compat
 
 EVAL_TIME = "eval_time"
@@ -47,39 +45,6 @@ CURVE_PROPERTIES = {
     "max_displacement": "ffmg_max_displacement",
     "n_fixed": "ffmg_fixed_vertices",
 }
-
-
-def _edge_keys(faces, n):
-    """Sorted keys lo·n + hi of the faces' undirected edges (the core's one edge index)."""
-    edges, _face_edge, _counts = edge_index(faces, n)
-    return edges[:, 0] * np.int64(n) + edges[:, 1]
-
-
-def infer_parents(old_faces, new_faces, n_old: int, n_new: int) -> np.ndarray:
-    """(n_new − n_old)×2 parent edges of the vertices n_old.. added by splitting edges of old_faces.
-
-    The parent edge of a new vertex m is the old edge that no longer exists and whose two ends
-    are both adjacent to m. Raises ValueError when the change is not a set of edge splits."""
-    n = np.int64(n_new)
-    removed = np.setdiff1d(_edge_keys(old_faces, n), _edge_keys(new_faces, n))
-    ra, rb = removed // n, removed % n
-    new_keys = _edge_keys(new_faces, n)
-    lo, hi = new_keys // n, new_keys % n
-    spoke = hi >= n_old  # edges (old or new vertex, new vertex m)
-    other, m = lo[spoke], hi[spoke]
-    order = np.argsort(other, kind="stable")
-    other, m = other[order], m[order]
-    begin, end = np.searchsorted(other, ra), np.searchsorted(other, ra, side="right")
-    count = end - begin
-    owner = np.repeat(np.arange(len(ra)), count)
-    cand = m[np.arange(count.sum()) + np.repeat(begin - np.concatenate([[0], np.cumsum(count)[:-1]]), count)]
-    lo_b, hi_b = np.minimum(rb[owner], cand), np.maximum(rb[owner], cand)
-    ok = np.isin(lo_b * n + hi_b, new_keys)
-    parents = np.full((n_new - n_old, 2), -1, dtype=np.int64)
-    parents[cand[ok] - n_old] = np.column_stack([ra[owner[ok]], rb[owner[ok]]])
-    if (parents < 0).any():
-        raise ValueError("The core changed the foil's topology in a way other than edge splits")
-    return parents
 
 
 def expand(positions, parents, born, n_final: int) -> np.ndarray:
