@@ -313,10 +313,9 @@ class TickPacer:
     """When a modal run refreshes the viewport's preview of the running foil.
 
     In a window Blender redraws between the ticks. Redrawing after the preview or the status
-    bar's text changed is the expensive part (measured under Xvfb on Mesa's software GL: about
-    1.2 s a tick when both changed every tick, against 0.34 s of compute); the progress number
-    on the cursor costs nothing. A refresh cycle
-    is one preview refresh, the gap it cost Blender (``R``), then ticks of compute ``c_i`` with
+    bar's text changed is the expensive part (on Mesa's software GL it takes several times a
+    tick's compute); the progress number on the cursor costs nothing. A refresh cycle is one
+    preview refresh, the gap it cost Blender (``R``), then ticks of compute ``c_i`` with
     their cheap gaps ``g_i``; the next refresh waits until Σc ≥ (1/share − 1)(R + Σg), so Blender
     takes at most ``share`` of each cycle's wall time. The first tick always refreshes.
     ``log`` keeps (start, end, gap before, refreshed) per tick; ``clock`` is injectable."""
@@ -436,9 +435,9 @@ class _FoilModal:
         """While the foil runs, the viewport draws one anti-aliasing sample a redraw, not eight.
 
         Blender's viewport accumulates its anti-aliasing samples (8 by default) over one redraw
-        each after anything changed: measured in a window on Mesa's software GL, that is about
-        0.9 s of redrawing after every tick for eight ticks, whatever the tick did (0.001 s with
-        the samples off). The preference is put back when the run ends (Esc, the end, an error)."""
+        each after anything changed: on Mesa's software GL that is most of a second of redrawing
+        after every tick for eight ticks, whatever the tick did (next to nothing with the samples
+        off). The preference is put back when the run ends (Esc, the end, an error)."""
         system = getattr(getattr(context, "preferences", None), "system", None)
         if system is None or not hasattr(system, "viewport_aa") or system.viewport_aa == "OFF":
             return
@@ -499,7 +498,7 @@ class _FoilModal:
             self.report({"ERROR"}, f"The foil stopped on an error, nothing was written: {err}")
             return {"CANCELLED"}
         # The cursor's progress number costs no redraw; the preview and the status bar's text do
-        # (the status text alone costs Blender 0.2-1 s a tick on software GL), so they wait for the pacer.
+        # (the status text alone costs Blender a redraw of the window on software GL), so they wait for the pacer.
         context.window_manager.progress_update(run.iteration)
         if self._pacer.refresh() and not done:
             self._preview(context)

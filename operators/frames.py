@@ -3,16 +3,11 @@
 Iteration k is the shape key "Iteration k" (k = 0 is the basis: the refined hull) and the key's
 ``eval_time`` is keyed to that key block's position at frame ``frame_start + k``, with linear
 interpolation, so every integer frame shows exactly one iteration and the last frame holds the
-result. Chosen by measurement (``bench/bench_frames.py``: an icosphere of 40,962 vertices and
-81,920 faces, 200 iterations; bpy 4.2.23, 4.5.15 and 5.0.1 on a shared 2-core machine):
-
-* absolute keys, eval_time keyed linearly: write 0.14–0.22 s, playback 410–1010 fps;
-* relative keys, each driven 0/1 by a constant curve: write 0.07–0.11 s, playback 100–160 fps;
-* both: 103 MB in the .blend (uncompressed), saved in about 0.1 s.
-
-Both writes are negligible next to the simulation (the core needs seconds per iteration at
-that size); absolute keys play back 3–7 times faster, because Blender blends the two key blocks
-around ``eval_time`` instead of evaluating 200 curves and walking every key block.
+result. Chosen over relative keys each driven 0/1 by a constant curve by measurement
+(``bench/bench_frames.py`` writes and plays back both): either write is negligible next to the
+simulation, and absolute keys play back several times faster, because Blender blends the two key
+blocks around ``eval_time`` instead of evaluating a curve per iteration and walking every key
+block.
 
 Topology: the core also refines during the contraction (contact refinement splits edges, and
 appends each new vertex at its edge's midpoint). Every frame is keyed on the final topology:

@@ -216,8 +216,8 @@ def _folds(v, f, changed) -> np.ndarray:
 
 
 def _enclosed(v, f, p, tol: float, index) -> np.ndarray:
-    """geometry.enclosed, but for a few points (an edit's) the exact sum over every face: the
-    fast winding number's tree over a 112,000-face foil took 1.5 s to build, for ten points."""
+    """geometry.enclosed, but for a few points (an edit's) the exact sum over every face: for a
+    few points, building the fast winding number's tree over a large foil costs far more."""
     if len(p) * len(f) > BRUTE_PAIRS:
         return enclosed(v, f, p, on_surface_tol=tol, index=index)
     on = points_near_surface(v, f, p, tol, index=index)
