@@ -71,8 +71,9 @@ class Work:
         self.ve = np.argsort(ends, kind="stable") // 2
         self.ve_ptr = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=nv))])
 
-    def fits(self, state: FoilState, points, params: FoilParams) -> bool:
-        """Whether this work can serve a call on ``state`` with ``points`` and ``params``."""
+    def fits(self, state: FoilState, points) -> bool:
+        """Whether this work can serve a call on ``state`` with ``points``: the same cloud object,
+        and the state's topology the one it was built for."""
         return self.points is points and len(self.edges) == len(state.rest)
 
     def renew(self, params: FoilParams) -> None:

@@ -4,8 +4,8 @@
 The result has ``.vertices``, ``.faces`` and ``.iterations`` either way, and ``on_iteration(k,
 vertices, stats)`` is called for k = 0 and after every iteration. The tension foil is remeshed
 every iteration, so its stats carry that iteration's triangles as ``stats["faces"]`` (the
-paper's foil keeps its faces, apart from contact refinement's splits, which it reports through
-``state.faces``).
+paper's foil keeps its faces, apart from contact refinement's splits: ``state.faces`` holds
+them, and the iteration's ``stats["split_parents"]`` each new vertex's parent edge).
 """
 
 from __future__ import annotations

@@ -49,7 +49,7 @@ def work_for(state: FoilState, points, params: FoilParams) -> Work:
     guard (and the state says so in its warnings)."""
     star_asked = params.guard == "STAR"
     work = _WORK.get(state)
-    if work is not None and isinstance(work, StarWork) == star_asked and work.fits(state, points, params):
+    if work is not None and isinstance(work, StarWork) == star_asked and work.fits(state, points):
         work.renew(params)
         return work
     p, q, _, _ = normalised_cloud(points, state)
