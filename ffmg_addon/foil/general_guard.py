@@ -78,6 +78,11 @@ class GeneralWork(Work):
     def iterate(self, state: FoilState, params: FoilParams) -> dict:
         return iterate(state, self, params)
 
+    def connectivity(self, state: FoilState) -> None:
+        super().connectivity(state)
+        # the vertex of each entry of vf: a vertex's move against the budgets of its faces
+        self.vf_vertex = np.repeat(np.arange(len(state.vertices)), np.diff(self.vf_ptr))
+
     def renew(self, params: FoilParams) -> None:
         self.cap = BUDGET_CAP_STEPS * params.m_tol
         self.pair_radius = min(self.pair_radius, PAIR_RADIUS_STEPS * params.m_tol)  # never grows

@@ -66,7 +66,6 @@ class Work:
         self.degree = np.asarray(self.A.sum(axis=1)).ravel()
         self.vf_ptr, self.vf = mesh.vertex_face_csr(f, nv)
         self.stepper = implicit.ImplicitStepper(self.edges, nv)
-        self.vf_vertex = np.repeat(np.arange(nv), np.diff(self.vf_ptr))
         ends = self.edges.ravel()
         self.ve = np.argsort(ends, kind="stable") // 2
         self.ve_ptr = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=nv))])
