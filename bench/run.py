@@ -43,7 +43,20 @@ for _p in (ROOT, HERE):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
-CLOUD_ORDER = ["focal_body", "star", "cup", "dumbbell", "torus", "mug", "disc", "blob", "bowl", "helix", "shell", "scan"]
+CLOUD_ORDER = [
+    "focal_body",
+    "star",
+    "cup",
+    "dumbbell",
+    "torus",
+    "mug",
+    "disc",
+    "blob",
+    "bowl",
+    "helix",
+    "shell",
+    "scan",
+]
 # Clouds the tension foil (foil/tension.py, the default membrane) is measured on: all of them.
 TENSION_CLOUDS = list(CLOUD_ORDER)
 
