@@ -115,20 +115,27 @@ def core_step3(state, params, n: int) -> float:
 
 
 def floor_step3(state, params, n: int, dtype) -> float:
-    """Seconds per Step 3 written lean: 3×V arrays, np.take for every gather (3-4× faster than
-    fancy indexing here), bincount for every scatter (faster than a sparse product), nothing twice."""
+    """Seconds per Step 3 written lean on the foil ``state`` (see ``lean_step3``)."""
     work = run.work_of(state)
-    e0, e1 = (np.ascontiguousarray(work.edges[:, i]) for i in range(2))
-    f0, f1, f2 = (np.ascontiguousarray(state.faces[:, i]) for i in range(3))
+    return lean_step3(state.vertices, work.edges, state.faces, state.rest, state.fixed, work.com, params, n, dtype)
+
+
+def lean_step3(vertices, edges, faces, rest, fixed, com, params, n: int, dtype) -> float:
+    """Seconds per Step 3 written lean: 3×V arrays, np.take for every gather (3-4× faster than
+    fancy indexing here), bincount for every scatter (faster than a sparse product), nothing twice.
+    Any closed mesh will do (its cost depends on its sizes only): ``rest`` per edge, ``fixed``
+    per vertex, ``com`` the pressure's centre."""
+    e0, e1 = (np.ascontiguousarray(edges[:, i]) for i in range(2))
+    f0, f1, f2 = (np.ascontiguousarray(faces[:, i]) for i in range(3))
     corners = np.concatenate([f0, f1, f2])
-    nv = len(state.vertices)
-    rest = state.rest.astype(dtype)
-    k_over_rest = (params.stiffness / state.rest).astype(dtype)
-    free = (~state.fixed).astype(dtype)
-    com = work.com.astype(dtype)[:, None]
+    nv = len(vertices)
+    k_over_rest = (params.stiffness / rest).astype(dtype)
+    rest = rest.astype(dtype)
+    free = (~fixed).astype(dtype)
+    com = np.asarray(com).astype(dtype)[:, None]
     p = dtype((params.pr_in - params.pr_out) * params.pressure_scaling_factor)
     dt, m_tol = dtype(params.dt), dtype(params.m_tol)
-    x = np.ascontiguousarray(state.vertices.T, dtype=dtype)
+    x = np.ascontiguousarray(vertices.T, dtype=dtype)
 
     def scatter(index, values):
         return np.bincount(index, values, nv)

@@ -590,6 +590,14 @@ def build_plan(plan: Plan, a, cgal_ok: bool):
             {"kind": "floor", "script": "bench_floor.py", "args": args},
             overhead=15.0 if q else 90.0,
         )
+        # the tension foil's guarded iteration against the lean bare step on its own mesh
+        args = ["--edges", "40", "--warmup", "5", "--iterations", "2"] if q else []
+        plan.add(
+            "floor",
+            ("bench_tension_speed.py", *args),
+            {"kind": "floor", "script": "bench_tension_speed.py", "args": args},
+            overhead=10.0 if q else 240.0,
+        )
     if not a.no_scaling:
         scale_budget = 2.0 if q else 240.0  # the big cases run their 200 iterations when the global budget allows
         sample = 20_000
@@ -1018,11 +1026,14 @@ def floor_section(results) -> list[str]:
         "The whole guarded iteration split by phase, and the paper's Step 3 alone (elastic and pressure "
         "forces, explicit Euler; no guard, snapping, smoothing or history), through the core's functions and "
         "written as lean as numpy allows (the fastest form of it we found): a floor for any numpy "
-        "implementation of the paper's iteration, before any promise is checked.",
+        "implementation of the paper's iteration, before any promise is checked. The tension foil's guarded "
+        "iteration beside the same lean step on the tension foil's own mesh (`bench/bench_tension_speed.py`): "
+        "issue 14 asks for at most 5 times.",
         "",
     ]
     for (_, args), r in rows:
-        command = " ".join(["bench/bench_floor.py", *args])
+        script = r.get("task", {}).get("script", "bench_floor.py")
+        command = " ".join([f"bench/{script}", *(a for a in args if a != script)])
         out.append(f"`{command}` ({r.get('wall_seconds', 0):.0f} s)")
         out.append("")
         if r.get("markdown"):

@@ -91,8 +91,9 @@ def creases(faces: np.ndarray, frame: FaceFrame, normal: np.ndarray) -> np.ndarr
     return spread < CREASE_COS
 
 
-def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, tension: float):
-    """(force V×3, vertex areas V, unit vertex normals V×3) of the tension foil."""
+def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure, tension: float):
+    """(force V×3, vertex areas V, unit vertex normals V×3) of the tension foil. ``pressure``: one
+    value, one per vertex, or a function of the vertices' mean curvature H (V,) giving them."""
     n = len(x)
     cross_sum = scatter_corners(faces, np.repeat(frame.cross[:, None, :], 3, axis=1), n)
     normal = cross_sum / np.maximum(np.linalg.norm(cross_sum, axis=1), 1e-300)[:, None]
@@ -114,8 +115,11 @@ def forces(x: np.ndarray, faces: np.ndarray, frame: FaceFrame, pressure: float, 
     # there the whole gradient is kept.
     crease = creases(faces, frame, normal)
     tension_force[crease] = ga[crease]
-    force = (np.asarray(pressure, dtype=float).reshape(-1, 1) / 6.0) * cross_sum - tension * tension_force
     varea = vertex_areas(faces, frame.area, n)
+    if callable(pressure):
+        # the vertices' mean curvature: the area gradient is 2H n per unit area
+        pressure = pressure(ga_normal / np.maximum(2.0 * varea, 1e-300))
+    force = (np.asarray(pressure, dtype=float).reshape(-1, 1) / 6.0) * cross_sum - tension * tension_force
     return force, varea, normal
 
 

@@ -344,6 +344,37 @@ def _guarded_move(state, work, d, frame_old):
     return d
 
 
+def _slack_pressure(x, work, p: float, radius: float, target: float):
+    """The pressure per vertex, as a function of the vertices' mean curvature (``membrane.forces``).
+
+    The film is slack near the points: within R of the nearest point the pressure falls with the
+    distance, to NEAR_PRESSURE of itself at a point, so between points close together the film
+    spans almost flat (radius up to R / NEAR_PRESSURE, like alpha wrapping's flat triangles)
+    instead of sagging in caps of radius R onto the points behind them. Farther than R from every
+    point the pressure is whole, so the film still enters every opening wider than 2R. Not in a
+    concave corner, though: where the film, its mean curvature averaged over about R, curves
+    inward more tightly than a fillet of radius 2R (as under a focal body's cap), a slack film
+    would round the corner far wider than alpha wrapping's ball of radius R does; there the
+    pressure is whole again, fully once the fillet is as tight as R."""
+    nearest, _ = work.tree.query(x, distance_upper_bound=radius)
+    share = np.clip(nearest / radius, NEAR_PRESSURE, 1.0)
+    topo = work.topo
+    adjacency = topo.adjacency()
+    # averaging with the neighbours n times spreads over about √n edges: R is (R / target)² steps
+    steps = int(min(16, np.ceil((radius / target) ** 2)))
+    one_plus_degree = topo.degree + 1.0
+
+    def pressure(curvature):
+        h = curvature
+        for _ in range(steps):
+            h = (adjacency @ h + h) / one_plus_degree
+        # 0 where the averaged curvature is above −1/(4R), 1 from −1/(2R) on
+        corner = np.clip((-h - 0.25 / radius) / (0.25 / radius), 0.0, 1.0)
+        return p * (share + corner * (1.0 - share))
+
+    return pressure
+
+
 def iterate(state, work, params):
     x = state.vertices
     f = work.topo.faces
@@ -355,16 +386,9 @@ def iterate(state, work, params):
     gamma = 0.5 * PRESSURE * params.curvature_radius * DIAGONAL
     m_tol = params.max_step * DIAGONAL
     frame = membrane.FaceFrame(x, f)
-    # The film is slack near the points: within R of the nearest point the pressure falls with
-    # the distance, to NEAR_PRESSURE of itself at a point, so between points close together the
-    # film spans almost flat (radius up to R / NEAR_PRESSURE, like alpha wrapping's flat
-    # triangles) instead of sagging in caps of radius R onto the points behind them. Farther
-    # than R from every point the pressure is whole: the film still enters every opening wider
-    # than 2R.
     radius = params.curvature_radius * DIAGONAL
-    nearest, _ = work.tree.query(x, distance_upper_bound=radius)
-    p_vertex = p * np.clip(nearest / radius, NEAR_PRESSURE, 1.0)
-    force, varea, normal = membrane.forces(x, f, frame, p_vertex, gamma)
+    pressure = _slack_pressure(x, work, p, radius, params.edge_length * DIAGONAL)
+    force, varea, normal = membrane.forces(x, f, frame, pressure, gamma)
     w = membrane.edge_weights(frame, work.topo.face_edge, work.topo.n_edges)
     kappa = 0.5 * gamma * np.maximum(w, 0.0)
     c = np.maximum(varea, 0.05 * varea.mean())
