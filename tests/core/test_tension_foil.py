@@ -49,6 +49,35 @@ def test_pressure_and_tension_forces_are_the_volume_and_area_gradients(sphere_me
         assert np.allclose(force[v], expected, rtol=1e-5, atol=1e-8)
 
 
+def test_the_film_is_slack_at_the_points_but_not_in_a_tight_concave_corner(sphere_mesh):
+    """The pressure per vertex (``tension._slack_pressure`` through ``membrane.forces``): on a
+    unit sphere of film whose vertices rest on points, a quarter of the pressure where the film
+    is convex, the whole pressure where the same film faces the other way (a cavity of radius 1,
+    tighter than a fillet of 2R for R = 0.5: a concave corner), and the whole pressure anywhere
+    farther than R from every point."""
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    x, f = sphere_mesh(300, seed=5)
+    p, gamma, radius = -1.0, 0.5, 0.5
+
+    def film(faces, points):
+        work = SimpleNamespace(tree=cKDTree(points), topo=Topology(faces, len(x)))
+        pressure = tension._slack_pressure(x, work, p, radius, 0.15)
+        return forces(x, faces, FaceFrame(x, faces), pressure, gamma)[0]
+
+    def expected(faces, per_vertex):
+        return forces(x, faces, FaceFrame(x, faces), per_vertex, gamma)[0]
+
+    assert np.allclose(film(f, x), expected(f, tension.NEAR_PRESSURE * p))
+    inward = f[:, ::-1]
+    assert np.allclose(film(inward, x), expected(inward, p))
+    far = x * 3.0
+    assert np.allclose(film(f, far), expected(f, p))
+    assert not np.allclose(expected(f, tension.NEAR_PRESSURE * p), expected(f, p))
+
+
 def test_a_free_film_under_pressure_is_a_young_laplace_cap():
     """A flat disc of film (radius a, rim held) under pressure p and tension γ bulges into a
     spherical cap of radius R = 2γ/p: its centre rises by R − √(R² − a²)."""
