@@ -169,7 +169,8 @@ def _ffmg_wrap(points, task, progress_path, membrane="EDGE_SPRINGS"):
     else:
         from ffmg_addon.foil import FoilParams, wrap
 
-        params = FoilParams(**(task.get("params") or {}))
+        # the paper's foil by name: the default membrane is the tension foil
+        params = FoilParams(**{"membrane": "EDGE_SPRINGS", **(task.get("params") or {})})
         max_iterations = params.deformation_max_iterations
     budget = float(task.get("budget", 60.0))
     cap = task.get("max_iterations")
