@@ -297,16 +297,11 @@ class FoilRun:
 
     level = staticmethod(frames.result_level)
 
+    def size_note(self) -> str:
+        return ""
+
     def summary(self, foil_obj, stopped: bool) -> str:
-        k = self.state.iteration
-        how = "stopped" if stopped else "converged" if self.state.converged else "reached the iteration limit"
-        edited = f"Went on from the edited foil at iteration {self.first}. " if self.edit is not None else ""
-        return (
-            f"{edited}Foil {how} at iteration {k} (frames {self.frame_start}–{self.frame_start + k}); "
-            f"enclosed {100 * foil_obj['ffmg_enclosed_fraction']:.2f}% of the points, "
-            f"{foil_obj['ffmg_self_intersections']} self-intersections"
-            + "".join(f". {w}" for w in self.state.warnings if w not in self.warned)
-        )
+        return frames.result_summary(self, foil_obj, stopped, "Foil")
 
 
 class TickPacer:

@@ -154,6 +154,21 @@ def result_level(obj) -> set:
     return {"INFO"} if ok else {"WARNING"}
 
 
+def result_summary(run, foil_obj, stopped: bool, what: str) -> str:
+    """The report of a finished run (``run``: its state, first iteration, edit, frame_start and
+    the warnings already reported); ``what`` names the foil and its size, e.g. "Foil"."""
+    state = run.state
+    k = state.iteration
+    how = "stopped" if stopped else "converged" if state.converged else "reached the iteration limit"
+    edited = f"Went on from the edited foil at iteration {run.first}. " if run.edit is not None else ""
+    return (
+        f"{edited}{what} {how} at iteration {k} (frames {run.frame_start}–{run.frame_start + k}{run.size_note()}); "
+        f"enclosed {100 * foil_obj['ffmg_enclosed_fraction']:.2f}% of the points, "
+        f"{foil_obj['ffmg_self_intersections']} self-intersections"
+        + "".join(f". {w}" for w in state.warnings if w not in run.warned)
+    )
+
+
 def iteration_positions(obj, k: int) -> np.ndarray:
     """The stored positions of iteration k (object space, float32); a tension foil's are its
     iteration k's mesh's vertices (its own topology)."""

@@ -4,10 +4,11 @@ A point far from the rest of the cloud pulls the contracting film out into a nee
 whose pressure has nothing to push against, thinner at every iteration (a soap film's tube under
 outside pressure collapses), meshed with slivers and folds, and far from any point along its
 length. A soap film would pinch it off (Rayleigh–Plateau); so does the foil. Where a tube's
-cross-section has shrunk to a loop of three edges bounding no face (a neck) shorter than the
-target edge length, and everything beyond the neck (the needle and its tip) encloses only points
-that fit inside a regular octahedron of the target edge length, the needle is replaced by that
-octahedron around them, and the neck is closed by one triangle. The foil then has one more
+cross-section has shrunk to a loop of three edges bounding no face (a neck) shorter than two
+target edge lengths, and everything beyond the neck (the needle and its tip) encloses only
+points that fit inside a regular octahedron of the target edge length, the needle is replaced by
+that octahedron around them, and its root is closed (a seam, or a fan that reuses no edge that
+stays); a needle that encloses no point is just cut off. The foil then has one more
 component; its genus does not change.
 
 The octahedron is held still from then on (``frozen``): a film around a single point under
@@ -72,7 +73,8 @@ def frozen(topo: Topology) -> np.ndarray:
 
 
 def _necks(x: np.ndarray, topo: Topology, target: float) -> np.ndarray:
-    """N×3 vertex loops of three edges that bound no face, with a perimeter below ``target``."""
+    """N×3 vertex loops of three edges that bound no face, with a perimeter below NECK_PERIMETER
+    target edge lengths."""
     e = topo.edges
     length = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
     short = np.flatnonzero(length < target)
